@@ -1,0 +1,45 @@
+# Everyday commands. `make run` and `make test` set everything up on a fresh
+# machine (a virtual environment in .venv) and are what the README and CI use.
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+# Pure modules (numpy only, no MuJoCo): type-checked strictly.
+PURE := zoe_env/geometry.py zoe_env/kinematics.py
+export MUJOCO_GL ?= egl
+
+.PHONY: run test lint format type pytest bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --upgrade pip
+	# torch first and pinned: the CPU build on this machine's disk; anything
+	# looser downloads a multi-GB CUDA build.
+	$(BIN)/python -m pip install torch==2.13.0
+	$(BIN)/python -m pip install -e '.[rl,viz,dev]'
+	touch $@
+
+run: $(VENV)/.installed  ## the main job
+	$(BIN)/zoe demo
+
+test: lint type pytest  ## everything CI checks
+
+lint: $(VENV)/.installed
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: $(VENV)/.installed
+	$(BIN)/ruff check --fix .
+	$(BIN)/ruff format .
+
+type: $(VENV)/.installed
+	$(BIN)/mypy $(PURE)
+
+pytest: $(VENV)/.installed
+	$(BIN)/pytest
+
+bench: $(VENV)/.installed
+	$(BIN)/python benchmarks/bench_kinematics.py
+
+clean:
+	rm -rf $(VENV) build dist .pytest_cache .mypy_cache .ruff_cache
