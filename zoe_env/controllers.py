@@ -1,0 +1,207 @@
+"""The paper's 2-D and 3-D controllers as policies on the observation/action contract.
+
+They read only the observation (never ``info`` or the simulator), are built on
+:mod:`zoe_env.kinematics`, and follow stable-baselines3's policy interface
+``predict(observation, state=None, episode_start=None, deterministic=True)``, so
+``stable_baselines3.common.evaluation.evaluate_policy`` runs them unchanged, on a single
+env or a VecEnv (one controller state per env).
+
+Defaults, and why (figures in ``assets/zoe/README.md``):
+
+* ``accel_limit = 0.5`` m/s² on each wheel's rim speed: the paper's simulation modelled
+  acceleration limits without giving them; without one, Algorithm 2 is a delayed feedback
+  loop that chatters between 1 and the 1.5 cap once a wheel slides, and the step from rest
+  to cruise makes the wheels spin. 0.5 m/s² reproduced the paper here.
+* ``slope_smoothing = 0.0``: the paper as written; with the acceleration limit none is needed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from zoe_env import interface, kinematics
+from zoe_env.geometry import ZOE, RoverGeometry
+
+__all__ = ["Kinematic2D", "Kinematic3D", "roll_inferred_height"]
+
+FloatArray = NDArray[np.float64]
+DEFAULT_ACCEL_LIMIT = 0.5  # m/s² of rim speed (chosen by measurement here; see module docstring)
+DEFAULT_CONTROL_DT = 0.05  # s: the envs' default 20 Hz control rate
+
+
+def roll_inferred_height(gamma: float, phi_front: float, geometry: RoverGeometry = ZOE) -> float:
+    """Return the robot origin's height (m) above flat ground inferred from roll alone.
+
+    The paper's experiments inferred Δh_robot from axle roll "assuming only positive
+    obstacles": each axle's lower wheel stays on the ground, so its joint stands
+    (B/2)|sin ρ| + (D + Rw) cos ρ high, with ρ = γ ± φ the axle's roll against the ground;
+    the origin is midway between the two joints.
+    """
+    h = 0.0
+    for rho in (gamma + phi_front, gamma - phi_front):
+        h += 0.5 * geometry.axle_width * abs(math.sin(rho)) + geometry.joint_to_contact * math.cos(rho)
+    return 0.5 * h
+
+
+@dataclass
+class _State:
+    """Per-env controller memory: Algorithm 2's history and the last command."""
+
+    scaler: kinematics.FeedforwardScaler
+    last_speeds: FloatArray | None = None
+    last_height: float | None = None
+    fallbacks: int = 0
+
+
+@dataclass
+class _Base:
+    geometry: RoverGeometry = ZOE
+    kp: float | None = None
+    accel_limit: float | None = DEFAULT_ACCEL_LIMIT  # m/s² per wheel; None: no limit
+    dt: float = DEFAULT_CONTROL_DT  # s, the env's control period (env.unwrapped.dt)
+    _states: list[_State] = field(default_factory=list, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt must be a finite control period > 0 s, got {self.dt!r}")
+        if self.accel_limit is not None and not (math.isfinite(self.accel_limit) and self.accel_limit > 0):
+            raise ValueError(f"accel_limit must be None or > 0 m/s², got {self.accel_limit!r}")
+
+    @classmethod
+    def for_env(cls, env: Any, **kwargs: Any) -> Any:
+        """Return a controller whose ``dt`` is ``env``'s control period (env or VecEnv)."""
+        unwrapped = env.unwrapped if hasattr(env, "unwrapped") else env
+        # a VecEnv answers get_attr; a single env carries dt itself
+        dt = float(env.get_attr("dt")[0]) if hasattr(env, "get_attr") else float(unwrapped.dt)
+        return cls(dt=dt, **kwargs)
+
+    def reset(self) -> None:
+        """Forget every env's state (start of new episodes)."""
+        self._states = []
+
+    def _new_state(self) -> _State:
+        return _State(kinematics.FeedforwardScaler(self.geometry, getattr(self, "slope_smoothing", 0.0)))
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: ArrayLike | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], None]:
+        """Return (action, None) for one observation (OBS_SIZE,) or a batch (n, OBS_SIZE).
+
+        ``episode_start`` (bool per env) resets that env's memory; the first call after
+        construction or :meth:`reset` starts fresh too.
+        """
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        batch = obs[None, :] if single else obs
+        if batch.ndim != 2 or batch.shape[1] != interface.OBS_SIZE:
+            size = interface.OBS_SIZE
+            raise ValueError(f"observation must have shape ({size},) or (n, {size}), got {obs.shape}")
+        n = batch.shape[0]
+        starts = np.zeros(n, dtype=bool) if episode_start is None else np.asarray(episode_start, dtype=bool)
+        starts = np.broadcast_to(starts.reshape(-1), (n,))
+        if len(self._states) != n:
+            self._states = [self._new_state() for _ in range(n)]
+            starts = np.ones(n, dtype=bool)
+        actions = np.empty((n, 4), dtype=np.float32)
+        for i in range(n):
+            if starts[i]:
+                self._states[i] = self._new_state()
+            actions[i] = self._act(interface.read_observation(batch[i]), self._states[i])
+        return (actions[0] if single else actions), None
+
+    def _act(self, fields: dict[str, Any], st: _State) -> FloatArray:
+        speeds = self._rim_speeds(fields, st)
+        if self.accel_limit is not None:
+            step = self.accel_limit * self.dt
+            prev = st.last_speeds if st.last_speeds is not None else self._rest_speeds(fields)
+            speeds = prev + np.clip(speeds - prev, -step, step)
+        limit = self.geometry.wheel_speed_limit
+        speeds = np.clip(speeds, -limit, limit)
+        st.last_speeds = speeds
+        return interface.wheel_rates_to_action(speeds / self.geometry.wheel_radius, self.geometry)
+
+    def _rest_speeds(self, fields: dict[str, Any]) -> FloatArray:
+        """Return the rim speeds the wheels turn at now (the acceleration limit's starting point)."""
+        return np.asarray(fields["wheel_rates"], dtype=np.float64) * self.geometry.wheel_radius
+
+    @staticmethod
+    def _command(fields: dict[str, Any]) -> tuple[float, float]:
+        curvature = fields["command_curvature"]
+        radius = math.inf if curvature == 0.0 else 1.0 / curvature
+        return fields["command_speed"], radius
+
+    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> FloatArray:
+        raise NotImplementedError
+
+
+@dataclass
+class Kinematic2D(_Base):
+    """The paper's 2-D controller, eq. (1): feedforward plus steer feedback toward ±θ̃."""
+
+    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> FloatArray:
+        speed, radius = self._command(fields)
+        front, rear = fields["steer"]
+        return kinematics.wheel_velocities_2d(speed, radius, front, rear, self.kp, self.geometry)
+
+
+@dataclass
+class Kinematic3D(_Base):
+    """The paper's 3-D controller, eq. (3): Algorithm 1's θ̃comp and Algorithm 2's s_comp.
+
+    ``use_theta_comp`` and ``use_s_comp`` switch the two compensations separately;
+    ``slope_smoothing`` in [0, 1) smooths Algorithm 2's slope estimate (the paper: Δh_wheel
+    "may require smoothing"); ``dh_source`` is ``"observation"`` (the env's Δh_robot) or
+    ``"roll"`` (inferred from axle and body roll, as on the real Zoë).
+    If Algorithm 1 fails to converge the nominal angles are used and ``fallbacks`` counts it.
+    """
+
+    use_theta_comp: bool = True
+    use_s_comp: bool = True
+    slope_smoothing: float = 0.0
+    dh_source: Literal["observation", "roll"] = "observation"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.dh_source not in ("observation", "roll"):
+            raise ValueError(f"dh_source must be 'observation' or 'roll', got {self.dh_source!r}")
+        if not 0.0 <= self.slope_smoothing < 1.0:
+            raise ValueError(f"slope_smoothing must be in [0, 1), got {self.slope_smoothing!r}")
+
+    @property
+    def fallbacks(self) -> int:
+        """Return how many times Algorithm 1 did not converge (over all envs, this episode)."""
+        return sum(s.fallbacks for s in self._states)
+
+    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> FloatArray:
+        speed, radius = self._command(fields)
+        front, rear = (float(v) for v in fields["steer"])
+        phi, gamma, beta = fields["axle_roll"], fields["roll"], fields["pitch"]
+        nominal = kinematics.nominal_steer_angle(radius, self.geometry)
+        comp_f, comp_r = nominal, -nominal
+        if self.use_theta_comp:
+            try:
+                sol = kinematics.compensated_steer_angles(nominal, phi, gamma, beta, self.geometry)
+                comp_f, comp_r = sol.front, sol.rear
+            except kinematics.ConvergenceError:
+                st.fallbacks += 1
+        s_comp = np.ones(4)
+        if self.use_s_comp:
+            if self.dh_source == "roll":
+                height = roll_inferred_height(gamma, phi, self.geometry)
+                dh = 0.0 if st.last_height is None else height - st.last_height
+                st.last_height = height
+            else:
+                dh = fields["dh_robot"]
+            s_comp = st.scaler.update(front, rear, phi, gamma, beta, dh, fields["wheel_rates"], self.dt)
+        return kinematics.wheel_velocities_3d(
+            speed, radius, front, rear, comp_f, comp_r, s_comp, self.kp, self.geometry
+        )

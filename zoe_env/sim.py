@@ -1,0 +1,301 @@
+"""The MuJoCo backend: loads ``assets/zoe``, writes terrain in place, steps, reads sensors.
+
+Frames: MuJoCo's world is x forward, y left, z up; the paper's is x right, y forward. A
+vector maps as ``p_paper = C @ p_mujoco`` with ``C`` below (a proper rotation, so steer and
+roll angles keep their signs) and a rotation as ``R_paper = C R Cᵀ``; body roll, pitch and
+yaw then follow eq. (7) (:func:`zoe_env.kinematics.body_angles_from_matrix`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from zoe_env import assets
+from zoe_env.geometry import ZOE, RoverGeometry
+from zoe_env.interface import RoverState
+from zoe_env.kinematics import body_angles_from_matrix, wheel_slip
+from zoe_env.terrain import Heightfield, TerrainConfig
+
+__all__ = ["C_PAPER_FROM_MUJOCO", "PhysicsError", "RoverTruth", "ZoeSim"]
+
+FloatArray = NDArray[np.float64]
+
+C_PAPER_FROM_MUJOCO = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+# Height (m) of the chassis origin above flat ground when every wheel touches: D + Rw
+# of the MJCF (Table I). The rover is dropped from 2 mm above it and settled at reset.
+_DROP_MARGIN = 0.002
+# Below this rim speed (m/s) slip is undefined; info reports NaN-free 0.0 and a flag.
+_SLIP_MIN_RIM_SPEED = 0.02
+
+
+class PhysicsError(RuntimeError):
+    """MuJoCo raised a warning (e.g. a NaN or a diverging state) and reset its data."""
+
+
+@dataclass(frozen=True)
+class RoverTruth:
+    """Privileged ground truth for ``info``: never part of the observation."""
+
+    position: FloatArray  # chassis origin, MuJoCo world (m)
+    yaw: float  # rad, as the observation's yaw
+    wheel_centres: FloatArray  # (4, 3), MuJoCo world (m)
+    terrain_under_wheels: FloatArray  # (4,) m: terrain height below each wheel centre
+    wheel_slip: FloatArray  # (4,) %, eq. (12) with the centre speed in the wheel's plane
+    slip_valid: FloatArray  # (4,) bool: False where the wheel hardly turns
+    contact_normal_force: FloatArray  # (4,) N per wheel
+    body_contact: bool  # the chassis touches the terrain
+
+
+class ZoeSim:
+    """Zoë in MuJoCo on a heightfield of ``terrain``'s grid.
+
+    The heightfield's grid and height range are fixed when the model compiles (from
+    ``terrain``); :meth:`set_terrain` rewrites the heights in place, without recompiling.
+    """
+
+    def __init__(self, terrain: TerrainConfig, frame_skip: int, geometry: RoverGeometry = ZOE) -> None:
+        if frame_skip < 1:
+            raise ValueError(f"frame_skip must be >= 1, got {frame_skip}")
+        self.geometry = geometry
+        self.frame_skip = int(frame_skip)
+        self.terrain_config = terrain
+        spec = mujoco.MjSpec.from_file(str(assets.scene_path()))
+        hfield = spec.hfields[0]
+        nrow, ncol = terrain.shape
+        hfield.nrow, hfield.ncol = nrow, ncol
+        hfield.size = [
+            0.5 * terrain.length,
+            0.5 * terrain.width,
+            terrain.max_height - terrain.min_height,
+            0.5,
+        ]
+        hfield.userdata = np.zeros(nrow * ncol).tolist()
+        spec.geom(assets.TERRAIN_GEOM).pos = [0.0, 0.0, terrain.min_height]
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.heightfield: Heightfield | None = None
+        self._renderers: list[Any] = []
+        m = self.model
+        obj = mujoco.mjtObj
+        self._hfield_id = mujoco.mj_name2id(m, obj.mjOBJ_HFIELD, assets.TERRAIN_HFIELD)
+        self._chassis = mujoco.mj_name2id(m, obj.mjOBJ_BODY, assets.CHASSIS)
+        self._chassis_geom = mujoco.mj_name2id(m, obj.mjOBJ_GEOM, assets.CHASSIS)
+        self._terrain_geom = mujoco.mj_name2id(m, obj.mjOBJ_GEOM, assets.TERRAIN_GEOM)
+        self._wheel_bodies = [mujoco.mj_name2id(m, obj.mjOBJ_BODY, n) for n in assets.WHEEL_BODIES]
+        self._wheel_geoms = [mujoco.mj_name2id(m, obj.mjOBJ_GEOM, n) for n in assets.WHEEL_GEOMS]
+        self._axles = [mujoco.mj_name2id(m, obj.mjOBJ_BODY, n) for n in assets.AXLE_BODIES]
+        self._free_qpos = m.jnt_qposadr[mujoco.mj_name2id(m, obj.mjOBJ_JOINT, "root")]
+        self._wheel_angle_adr = [self._sensor_adr(n) for n in assets.WHEEL_ANGLE_SENSORS]
+        self._adr = {
+            n: self._sensor_adr(n)
+            for n in (
+                assets.SENSOR_QUAT,
+                assets.SENSOR_GYRO,
+                assets.SENSOR_POS,
+                assets.FRONT_STEER,
+                assets.REAR_STEER,
+                assets.FRONT_ROLL,
+            )
+        }
+        self.nominal_friction = m.geom_friction.copy()
+        self.nominal_mass = m.body_mass.copy()
+        self.nominal_inertia = m.body_inertia.copy()
+        self.ride_height = geometry.axle_drop + geometry.wheel_radius
+        self._warnings = np.zeros(len(self.data.warning), dtype=np.int64)
+        self._prev_angles = np.zeros(4)
+        self._prev_z = 0.0
+        self.control_dt = m.opt.timestep * self.frame_skip
+
+    def _sensor_adr(self, name: str) -> int:
+        sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+        if sid < 0:
+            raise KeyError(f"sensor {name!r} missing from the Zoë MJCF")
+        return int(self.model.sensor_adr[sid])
+
+    # -- terrain --------------------------------------------------------------
+
+    def set_terrain(self, heightfield: Heightfield) -> None:
+        """Write ``heightfield`` into ``model.hfield_data`` in place (and into live renderers)."""
+        if heightfield.config.shape != self.terrain_config.shape or (
+            heightfield.config.min_height,
+            heightfield.config.max_height,
+            heightfield.config.length,
+            heightfield.config.width,
+        ) != (
+            self.terrain_config.min_height,
+            self.terrain_config.max_height,
+            self.terrain_config.length,
+            self.terrain_config.width,
+        ):
+            raise ValueError(
+                "heightfield's grid or height range differs from the one this model was compiled for"
+            )
+        self.model.hfield_data[:] = heightfield.normalized().ravel()
+        self.heightfield = heightfield
+        for renderer in self._renderers:
+            ctx = getattr(renderer, "_mjr_context", None)
+            if ctx is not None:
+                mujoco.mjr_uploadHField(self.model, ctx, self._hfield_id)
+
+    def register_renderer(self, renderer: Any) -> None:
+        """Keep ``renderer``'s copy of the heightfield up to date on every :meth:`set_terrain`."""
+        self._renderers.append(renderer)
+
+    # -- randomisation ---------------------------------------------------------
+
+    def set_friction_scale(self, scale: float) -> None:
+        """Scale the sliding friction of the wheels and the terrain from their nominal values."""
+        geoms = [*self._wheel_geoms, self._terrain_geom]
+        self.model.geom_friction[geoms, 0] = self.nominal_friction[geoms, 0] * scale
+
+    def set_mass_scale(self, scale: float) -> None:
+        """Scale the chassis mass and inertia from their nominal values."""
+        b = self._chassis
+        self.model.body_mass[b] = self.nominal_mass[b] * scale
+        self.model.body_inertia[b] = self.nominal_inertia[b] * scale
+
+    # -- state -----------------------------------------------------------------
+
+    def reset(self, x: float, y: float, yaw: float = 0.0, settle_time: float = 0.5) -> None:
+        """Place the rover at (x, y) (MuJoCo world, m) facing ``yaw`` (rad) and let it settle."""
+        if self.heightfield is None:
+            raise RuntimeError("set_terrain() must be called before reset()")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        ground = max(
+            self.heightfield.height_at(x + dx, y + dy)
+            for dx in (-0.5 * self.geometry.length, 0.5 * self.geometry.length)
+            for dy in (-0.5 * self.geometry.axle_width, 0.5 * self.geometry.axle_width)
+        )
+        a = self._free_qpos
+        d.qpos[a : a + 3] = (x, y, ground + self.ride_height + _DROP_MARGIN)
+        d.qpos[a + 3 : a + 7] = (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+        mujoco.mj_forward(m, d)
+        d.ctrl[:] = 0.0
+        n_settle = round(settle_time / m.opt.timestep)
+        if n_settle:
+            mujoco.mj_step(m, d, nstep=n_settle)
+        self._warnings[:] = [w.number for w in d.warning]
+        self._check_warnings()  # a start pose that already fails is a model bug: raise
+        self._prev_angles = np.array([d.sensordata[i] for i in self._wheel_angle_adr])
+        self._prev_z = float(d.sensordata[self._adr[assets.SENSOR_POS] + 2])
+
+    def _check_warnings(self) -> None:
+        numbers = np.array([w.number for w in self.data.warning], dtype=np.int64)
+        new = np.nonzero(numbers > self._warnings)[0]
+        self._warnings = numbers
+        if new.size:
+            names = ", ".join(mujoco.mjtWarning(int(i)).name for i in new)
+            raise PhysicsError(f"MuJoCo warning {names} at t = {self.data.time:.3f} s")
+
+    def step(self, wheel_rates: FloatArray) -> None:
+        """Command the four wheel rates (rad/s) and advance one control step (frame_skip steps).
+
+        Raises :class:`PhysicsError` if MuJoCo raised a warning meanwhile (it then has reset
+        its data: the state is no longer the rover's).
+        """
+        self.data.ctrl[:] = wheel_rates
+        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        self._check_warnings()
+
+    def read_state(self, update: bool = True) -> RoverState:
+        """Return the sensor readings; ``update`` advances the encoder and height references."""
+        d = self.data
+        s = d.sensordata
+        q = s[self._adr[assets.SENSOR_QUAT] : self._adr[assets.SENSOR_QUAT] + 4]
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, q)
+        rot_paper = C_PAPER_FROM_MUJOCO @ rot.reshape(3, 3) @ C_PAPER_FROM_MUJOCO.T
+        gamma, beta, alpha = body_angles_from_matrix(rot_paper)
+        g = s[self._adr[assets.SENSOR_GYRO] : self._adr[assets.SENSOR_GYRO] + 3]
+        rates_paper = C_PAPER_FROM_MUJOCO @ g  # body frame: right, forward, up
+        angles = np.array([s[i] for i in self._wheel_angle_adr])
+        wheel_rates = (angles - self._prev_angles) / self.control_dt
+        z = float(s[self._adr[assets.SENSOR_POS] + 2])
+        dh = z - self._prev_z
+        if update:
+            self._prev_angles, self._prev_z = angles, z
+        return RoverState(
+            roll=gamma,
+            pitch=beta,
+            yaw=alpha,
+            body_rates=(float(rates_paper[0]), float(rates_paper[1]), float(rates_paper[2])),
+            steer_front=float(s[self._adr[assets.FRONT_STEER]]),
+            steer_rear=float(s[self._adr[assets.REAR_STEER]]),
+            axle_roll=float(s[self._adr[assets.FRONT_ROLL]]),
+            wheel_rates=(
+                float(wheel_rates[0]),
+                float(wheel_rates[1]),
+                float(wheel_rates[2]),
+                float(wheel_rates[3]),
+            ),
+            dh_robot=dh,
+        )
+
+    def position(self) -> FloatArray:
+        """Return the chassis origin (m), MuJoCo world."""
+        return np.asarray(self.data.xpos[self._chassis].copy())
+
+    def upright(self) -> float:
+        """Return the z component of the chassis' up axis (1 upright, < 0 rolled over)."""
+        return float(self.data.xmat[self._chassis][8])
+
+    def truth(self, state: RoverState) -> RoverTruth:
+        """Return privileged truth for ``info``: pose, terrain under the wheels, slip, contacts."""
+        m, d = self.model, self.data
+        centres = np.array([d.xpos[b] for b in self._wheel_bodies])
+        hf = self.heightfield
+        under = np.array(
+            [
+                hf.height_at(float(c[0]), float(c[1])) if hf is not None and self._on_map(c) else 0.0
+                for c in centres
+            ]
+        )
+        slip = np.zeros(4)
+        valid = np.zeros(4, dtype=bool)
+        vel = np.empty(6)
+        for i, body in enumerate(self._wheel_bodies):
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, body, vel, 0)
+            axle = self._axles[i // 2]
+            forward = d.xmat[axle].reshape(3, 3)[:, 0]  # the axle's x axis: the wheel's rolling direction
+            v_centre = float(vel[3:] @ forward)
+            omega = state.wheel_rates[i]
+            if abs(omega * self.geometry.wheel_radius) >= _SLIP_MIN_RIM_SPEED:
+                slip[i] = wheel_slip(v_centre, omega, self.geometry)
+                valid[i] = True
+        force = np.zeros(4)
+        body_contact = False
+        f6 = np.empty(6)
+        for k in range(d.ncon):
+            con = d.contact[k]
+            pair = (con.geom[0], con.geom[1])
+            if self._chassis_geom in pair:
+                body_contact = True
+            for i, g in enumerate(self._wheel_geoms):
+                if g in pair:
+                    mujoco.mj_contactForce(m, d, k, f6)
+                    force[i] += f6[0]
+        return RoverTruth(
+            position=self.position(),
+            yaw=state.yaw,
+            wheel_centres=centres,
+            terrain_under_wheels=under,
+            wheel_slip=slip,
+            slip_valid=valid,
+            contact_normal_force=force,
+            body_contact=body_contact,
+        )
+
+    def _on_map(self, point: FloatArray, margin: float = 0.0) -> bool:
+        cfg = self.terrain_config
+        return bool(abs(point[0]) <= 0.5 * cfg.length - margin and abs(point[1]) <= 0.5 * cfg.width - margin)
+
+    def on_map(self, margin: float = 0.5) -> bool:
+        """Return whether every wheel centre is at least ``margin`` (m) inside the map."""
+        return all(self._on_map(self.data.xpos[b], margin) for b in self._wheel_bodies)

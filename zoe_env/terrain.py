@@ -1,0 +1,394 @@
+"""Procedural terrain as heightfields: pure numpy, the RNG passed in.
+
+Every generator is a function of its config and an ``np.random.Generator``
+(never the global ``np.random``), and returns a :class:`Heightfield` whose
+grid follows MuJoCo's convention: ``heights[i, j]`` is the height (m) at
+``x = -half_x + j * dx`` (forward) and ``y = -half_y + i * dy`` (left), so row 0
+is y = -half_y. The rover starts at ``start_x`` on a flat pad and drives +x.
+
+Configs are frozen dataclasses whose fields state their units; ``config_from_difficulty``
+maps a curriculum knob in [0, 1] to a config.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "CrossSlopeConfig",
+    "FlatConfig",
+    "Heightfield",
+    "RampConfig",
+    "RoughConfig",
+    "StepConfig",
+    "TerrainConfig",
+    "config_from_difficulty",
+    "generate",
+    "measure_roughness",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Fields shared by every terrain (m)."""
+
+    length: float = 24.0  # extent along x (forward), m
+    width: float = 10.0  # extent along y (lateral), m
+    resolution: float = 0.05  # grid spacing, m (the physics cost scales with it; README)
+    pad_length: float = 4.0  # flat start pad measured from the rear edge, m
+    start_offset: float = 2.0  # rover start: this far from the rear edge, m (inside the pad)
+    # The heightfield's height range is fixed when the model compiles; every
+    # generated surface lies within [min_height, max_height] (m).
+    min_height: float = -0.1
+    max_height: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("length", "width", "resolution"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{type(self).__name__}.{name} must be finite and > 0 m, got {value!r}")
+        if not 0.0 <= self.start_offset <= self.pad_length < self.length:
+            raise ValueError(
+                f"{type(self).__name__}: need 0 <= start_offset ({self.start_offset}) <= "
+                f"pad_length ({self.pad_length}) < length ({self.length})"
+            )
+        if not self.min_height <= 0.0 < self.max_height:
+            raise ValueError(
+                f"{type(self).__name__}: need min_height <= 0 < max_height, "
+                f"got [{self.min_height}, {self.max_height}]"
+            )
+        if self.length / self.resolution > 4000 or self.width / self.resolution > 4000:
+            raise ValueError(f"{type(self).__name__}: more than 4000 cells along one side; raise resolution")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Return the grid shape (nrow along y, ncol along x)."""
+        return (round(self.width / self.resolution) + 1, round(self.length / self.resolution) + 1)
+
+    @property
+    def start_x(self) -> float:
+        """Return the rover's start x (m) in the heightfield's centred frame."""
+        return -0.5 * self.length + self.start_offset
+
+    def grid(self) -> tuple[FloatArray, FloatArray]:
+        """Return the x (ncol,) and y (nrow,) coordinates (m) of the grid."""
+        nrow, ncol = self.shape
+        return (
+            np.linspace(-0.5 * self.length, 0.5 * self.length, ncol),
+            np.linspace(-0.5 * self.width, 0.5 * self.width, nrow),
+        )
+
+    def distance_from_pad(self) -> FloatArray:
+        """Return, per column, the distance (m) past the end of the start pad (<= 0 on it)."""
+        x, _ = self.grid()
+        return np.asarray(x - (-0.5 * self.length + self.pad_length))
+
+
+@dataclass(frozen=True)
+class FlatConfig(TerrainConfig):
+    """Flat ground at height 0."""
+
+    kind: Literal["flat"] = field(default="flat", init=False)
+    resolution: float = 0.5  # a plane needs no detail
+
+
+@dataclass(frozen=True)
+class RampConfig(TerrainConfig):
+    """The paper's ramp: a symmetric trapezoid 1.71 m long and 0.41 m high with 36° faces (A16).
+
+    It lies under the left (+y) or right wheel track, ``distance`` ahead of the rover's start
+    (measured from the start to the ramp's first edge).
+    """
+
+    kind: Literal["ramp"] = field(default="ramp", init=False)
+    side: Literal["left", "right"] = "left"
+    height: float = 0.41  # m (paper)
+    face_angle_deg: float = 36.0  # degrees (paper)
+    top_length: float = 0.582  # m: 1.71 m total less two 0.564 m faces (A16)
+    ramp_width: float = 1.2  # m across; covers one wheel track only (Zoë's B = 1.64 m)
+    track_offset: float = 0.82  # m from the centreline to the wheel track (B/2, Table I)
+    distance: float = 3.0  # m from the rover's start to the ramp
+    length: float = 14.0
+    width: float = 6.0
+    resolution: float = 0.05  # 2 cm changed the 2-D ramp error by 0.03° and cost 4x (README)
+    max_height: float = 0.5
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.side not in ("left", "right"):
+            raise ValueError(f"RampConfig.side must be 'left' or 'right', got {self.side!r}")
+        if not 0.0 < self.height < self.max_height:
+            raise ValueError(
+                f"RampConfig.height must be in (0, max_height={self.max_height}), got {self.height}"
+            )
+        if not 0.0 < self.face_angle_deg < 90.0:
+            raise ValueError(f"RampConfig.face_angle_deg must be in (0, 90), got {self.face_angle_deg}")
+
+    @property
+    def face_length(self) -> float:
+        """Return the horizontal run (m) of each face."""
+        return self.height / math.tan(math.radians(self.face_angle_deg))
+
+    @property
+    def total_length(self) -> float:
+        """Return the ramp's length along x (m)."""
+        return 2.0 * self.face_length + self.top_length
+
+    @property
+    def start(self) -> float:
+        """Return the x (m) of the ramp's first edge."""
+        return self.start_x + self.distance
+
+
+@dataclass(frozen=True)
+class RoughConfig(TerrainConfig):
+    """Random rough terrain with a Gaussian autocorrelation C(r) = σ² exp(-r²/ℓ²).
+
+    Defaults are the paper's simulation: RMS height σ = 0.15 m, correlation length ℓ = 0.75 m.
+    The surface fades in from the pad over ``taper_length`` with a raised cosine and is clipped
+    to ±``clip_sigma`` σ so that it fits the heightfield's fixed height range.
+    """
+
+    kind: Literal["rough"] = field(default="rough", init=False)
+    rms_height: float = 0.15  # σ, m (paper)
+    correlation_length: float = 0.75  # ℓ, m (paper)
+    taper_length: float = 1.0  # m over which the roughness fades in after the pad
+    clip_sigma: float = 4.0  # clip at ±4σ (a Gaussian exceeds it in 0.006 % of cells)
+    length: float = 30.0
+    min_height: float = -0.7
+    max_height: float = 0.7
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (math.isfinite(self.rms_height) and self.rms_height >= 0.0):
+            raise ValueError(f"RoughConfig.rms_height must be finite and >= 0 m, got {self.rms_height!r}")
+        if not (math.isfinite(self.correlation_length) and self.correlation_length > 0.0):
+            raise ValueError(
+                f"RoughConfig.correlation_length must be finite and > 0 m, got {self.correlation_length!r}"
+            )
+        if self.clip_sigma * self.rms_height > min(-self.min_height, self.max_height) + 1e-12:
+            raise ValueError(
+                f"RoughConfig: ±{self.clip_sigma}σ = ±{self.clip_sigma * self.rms_height:.3f} m does not fit "
+                f"the height range [{self.min_height}, {self.max_height}] m"
+            )
+        if self.correlation_length < 2.0 * self.resolution:
+            raise ValueError(
+                f"RoughConfig: correlation_length {self.correlation_length} m is under two cells "
+                f"of resolution {self.resolution} m"
+            )
+
+
+@dataclass(frozen=True)
+class StepConfig(TerrainConfig):
+    """A vertical step up of ``height`` (m), ``distance`` ahead of the start, across the whole width."""
+
+    kind: Literal["step"] = field(default="step", init=False)
+    height: float = 0.15  # m; under Zoë's 0.325 m wheel radius so it can be climbed
+    distance: float = 3.0  # m from the start
+    length: float = 14.0
+    resolution: float = 0.05
+    max_height: float = 0.5
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 <= self.height < self.max_height:
+            raise ValueError(
+                f"StepConfig.height must be in [0, max_height={self.max_height}), got {self.height}"
+            )
+
+
+@dataclass(frozen=True)
+class CrossSlopeConfig(TerrainConfig):
+    """A side slope of ``angle_deg`` (positive: the left side higher), fading in after the pad."""
+
+    kind: Literal["cross_slope"] = field(default="cross_slope", init=False)
+    angle_deg: float = 10.0  # degrees
+    taper_length: float = 2.0  # m
+    length: float = 20.0
+    width: float = 8.0
+    resolution: float = 0.1
+    min_height: float = -1.0
+    max_height: float = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        reach = 0.5 * self.width * math.tan(math.radians(abs(self.angle_deg)))
+        if not abs(self.angle_deg) < 45.0 or reach > min(-self.min_height, self.max_height):
+            raise ValueError(
+                f"CrossSlopeConfig.angle_deg={self.angle_deg} reaches ±{reach:.2f} m across the map, "
+                f"outside [{self.min_height}, {self.max_height}] m"
+            )
+
+
+AnyConfig = FlatConfig | RampConfig | RoughConfig | StepConfig | CrossSlopeConfig
+
+
+@dataclass(frozen=True)
+class Heightfield:
+    """A generated surface: ``heights`` (nrow, ncol) in m on ``config``'s grid."""
+
+    heights: FloatArray
+    config: TerrainConfig
+
+    def height_at(self, x: float, y: float) -> float:
+        """Return the height (m) at (x, y) by bilinear interpolation; outside the map raises."""
+        cfg = self.config
+        nrow, ncol = self.heights.shape
+        u = (x + 0.5 * cfg.length) / cfg.length * (ncol - 1)
+        v = (y + 0.5 * cfg.width) / cfg.width * (nrow - 1)
+        if not (0.0 <= u <= ncol - 1 and 0.0 <= v <= nrow - 1):
+            raise ValueError(f"point ({x:.3f}, {y:.3f}) m lies outside the {cfg.length} x {cfg.width} m map")
+        j, i = min(int(u), ncol - 2), min(int(v), nrow - 2)
+        fu, fv = u - j, v - i
+        h = self.heights
+        return float(
+            (1 - fv) * ((1 - fu) * h[i, j] + fu * h[i, j + 1])
+            + fv * ((1 - fu) * h[i + 1, j] + fu * h[i + 1, j + 1])
+        )
+
+    def normalized(self) -> FloatArray:
+        """Return heights mapped to [0, 1] over the config's height range (MuJoCo's hfield_data)."""
+        cfg = self.config
+        return np.asarray((self.heights - cfg.min_height) / (cfg.max_height - cfg.min_height))
+
+
+def _raised_cosine(distance: FloatArray, taper: float) -> FloatArray:
+    """Return 0 for distance <= 0, 1 beyond ``taper``, a raised cosine between."""
+    if taper <= 0.0:
+        return np.asarray((distance > 0.0).astype(np.float64))
+    t = np.clip(distance / taper, 0.0, 1.0)
+    return np.asarray(0.5 - 0.5 * np.cos(np.pi * t))
+
+
+def _flat(cfg: TerrainConfig) -> FloatArray:
+    return np.zeros(cfg.shape)
+
+
+def _ramp(cfg: RampConfig) -> FloatArray:
+    x, y = cfg.grid()
+    s = x - cfg.start
+    face = cfg.face_length
+    up = np.clip(s / face, 0.0, 1.0)
+    down = np.clip((cfg.total_length - s) / face, 0.0, 1.0)
+    profile = cfg.height * np.minimum(up, down)
+    centre = cfg.track_offset if cfg.side == "left" else -cfg.track_offset  # +y is left (MuJoCo)
+    across = np.abs(y - centre) <= 0.5 * cfg.ramp_width
+    return np.asarray(across[:, None] * profile[None, :])
+
+
+def _rough(cfg: RoughConfig, rng: np.random.Generator) -> FloatArray:
+    nrow, ncol = cfg.shape
+    if cfg.rms_height == 0.0:
+        return np.zeros((nrow, ncol))
+    # Pad the FFT domain by three correlation lengths so the periodic wrap does not correlate
+    # the map's opposite edges.
+    margin = math.ceil(3.0 * cfg.correlation_length / cfg.resolution)
+    shape = (nrow + 2 * margin, ncol + 2 * margin)
+    noise = rng.standard_normal(shape)
+    ky = 2.0 * np.pi * np.fft.fftfreq(shape[0], d=cfg.resolution)
+    kx = 2.0 * np.pi * np.fft.rfftfreq(shape[1], d=cfg.resolution)
+    k2 = ky[:, None] ** 2 + kx[None, :] ** 2
+    # C(r) = exp(-r²/ℓ²) has power spectrum ∝ exp(-k²ℓ²/4): filter white noise by its square root.
+    filt = np.exp(-k2 * cfg.correlation_length**2 / 8.0)
+    field_ = np.fft.irfft2(np.fft.rfft2(noise) * filt, s=shape)[margin:-margin, margin:-margin]
+    field_ *= cfg.rms_height / field_.std()
+    np.clip(field_, -cfg.clip_sigma * cfg.rms_height, cfg.clip_sigma * cfg.rms_height, out=field_)
+    return np.asarray(field_ * _raised_cosine(cfg.distance_from_pad(), cfg.taper_length)[None, :])
+
+
+def _step(cfg: StepConfig) -> FloatArray:
+    x, _ = cfg.grid()
+    profile = np.where(x >= cfg.start_x + cfg.distance, cfg.height, 0.0)
+    return np.asarray(np.broadcast_to(profile[None, :], cfg.shape).copy())
+
+
+def _cross_slope(cfg: CrossSlopeConfig) -> FloatArray:
+    _, y = cfg.grid()
+    fade = _raised_cosine(cfg.distance_from_pad(), cfg.taper_length)
+    return np.asarray(math.tan(math.radians(cfg.angle_deg)) * y[:, None] * fade[None, :])
+
+
+def generate(config: TerrainConfig, rng: np.random.Generator) -> Heightfield:
+    """Return the heightfield of ``config``, drawing any randomness from ``rng`` only."""
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if isinstance(config, RoughConfig):
+        heights = _rough(config, rng)
+    elif isinstance(config, RampConfig):
+        heights = _ramp(config)
+    elif isinstance(config, StepConfig):
+        heights = _step(config)
+    elif isinstance(config, CrossSlopeConfig):
+        heights = _cross_slope(config)
+    elif isinstance(config, FlatConfig | TerrainConfig):
+        heights = _flat(config)
+    else:
+        raise TypeError(f"config must be a TerrainConfig, got {type(config).__name__}")
+    lo, hi = heights.min(), heights.max()
+    if lo < config.min_height - 1e-9 or hi > config.max_height + 1e-9:
+        raise ValueError(
+            f"generated heights [{lo:.3f}, {hi:.3f}] m leave the config's range "
+            f"[{config.min_height}, {config.max_height}] m"
+        )
+    heights.setflags(write=False)
+    return Heightfield(heights, config)
+
+
+def config_from_difficulty(kind: str, difficulty: float, **overrides: Any) -> AnyConfig:
+    """Return a terrain config for a curriculum ``difficulty`` in [0, 1] (0: flat, 1: hardest).
+
+    rough: σ from 0 to 0.2 m (the paper's 0.15 m at 0.75); ramp: height 0 to 0.41 m (the paper's
+    at 1.0); step: 0 to 0.2 m; cross_slope: 0° to 15°.
+    """
+    if not (math.isfinite(difficulty) and 0.0 <= difficulty <= 1.0):
+        raise ValueError(f"difficulty must be in [0, 1], got {difficulty!r}")
+    cfg: AnyConfig
+    if kind == "rough":
+        cfg = RoughConfig(rms_height=0.2 * difficulty, min_height=-0.85, max_height=0.85)
+    elif kind == "ramp":
+        cfg = RampConfig(height=max(0.41 * difficulty, 1e-3))
+    elif kind == "step":
+        cfg = StepConfig(height=0.2 * difficulty)
+    elif kind == "cross_slope":
+        cfg = CrossSlopeConfig(angle_deg=15.0 * difficulty, min_height=-1.2, max_height=1.2)
+    elif kind == "flat":
+        cfg = FlatConfig()
+    else:
+        raise ValueError(f"kind must be one of flat, rough, ramp, step, cross_slope; got {kind!r}")
+    return replace(cfg, **overrides) if overrides else cfg
+
+
+def measure_roughness(heights: FloatArray, resolution: float) -> tuple[float, float]:
+    """Return (RMS height (m), correlation length (m)) of a surface patch.
+
+    The correlation length is the lag where the mean autocorrelation along x and y falls to
+    1/e of its zero-lag value (for C(r) = σ² exp(-r²/ℓ²) that lag is ℓ), interpolated linearly.
+    """
+    h = np.asarray(heights, dtype=np.float64)
+    h = h - h.mean()
+    rms = float(np.sqrt(np.mean(h**2)))
+
+    def acf(axis: int) -> FloatArray:
+        n = h.shape[axis]
+        spec = np.fft.rfft(h, n=2 * n, axis=axis)
+        corr = np.fft.irfft(np.abs(spec) ** 2, axis=axis).take(np.arange(n), axis=axis)
+        counts = n - np.arange(n)  # unbiased: divide by the number of overlapping pairs
+        shape = [1, 1]
+        shape[axis] = n
+        return np.asarray((corr / counts.reshape(shape)).mean(axis=1 - axis))
+
+    c = 0.5 * (acf(0)[: min(h.shape)] + acf(1)[: min(h.shape)])
+    c = c / c[0]
+    below = np.nonzero(c < math.exp(-1.0))[0]
+    if below.size == 0:
+        return rms, math.inf
+    k = int(below[0])
+    frac = (c[k - 1] - math.exp(-1.0)) / (c[k - 1] - c[k])
+    return rms, float((k - 1 + frac) * resolution)
