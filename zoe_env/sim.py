@@ -181,10 +181,20 @@ class ZoeSim:
         n_settle = round(settle_time / m.opt.timestep)
         if n_settle:
             mujoco.mj_step(m, d, nstep=n_settle)
-        self._warnings[:] = [w.number for w in d.warning]
+        self._warnings[:] = 0
         self._check_warnings()  # a start pose that already fails is a model bug: raise
+        self.reset_references()
+
+    def reset_references(self) -> None:
+        """Take the current state as the reference of the next encoder rates and height change."""
+        d = self.data
         self._prev_angles = np.array([d.sensordata[i] for i in self._wheel_angle_adr])
         self._prev_z = float(d.sensordata[self._adr[assets.SENSOR_POS] + 2])
+        self._prev_centres = self._wheel_centres()
+        self._centre_velocity = np.zeros((4, 3))
+
+    def _wheel_centres(self) -> FloatArray:
+        return np.array([self.data.xpos[b] for b in self._wheel_bodies])
 
     def _check_warnings(self) -> None:
         numbers = np.array([w.number for w in self.data.warning], dtype=np.int64)
@@ -221,6 +231,10 @@ class ZoeSim:
         dh = z - self._prev_z
         if update:
             self._prev_angles, self._prev_z = angles, z
+            centres = self._wheel_centres()
+            # mean wheel-centre velocity over the step: the same window as the encoder rates
+            self._centre_velocity = (centres - self._prev_centres) / self.control_dt
+            self._prev_centres = centres
         return RoverState(
             roll=gamma,
             pitch=beta,
@@ -259,12 +273,10 @@ class ZoeSim:
         )
         slip = np.zeros(4)
         valid = np.zeros(4, dtype=bool)
-        vel = np.empty(6)
-        for i, body in enumerate(self._wheel_bodies):
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, body, vel, 0)
+        for i in range(4):
             axle = self._axles[i // 2]
             forward = d.xmat[axle].reshape(3, 3)[:, 0]  # the axle's x axis: the wheel's rolling direction
-            v_centre = float(vel[3:] @ forward)
+            v_centre = float(self._centre_velocity[i] @ forward)
             omega = state.wheel_rates[i]
             if abs(omega * self.geometry.wheel_radius) >= _SLIP_MIN_RIM_SPEED:
                 slip[i] = wheel_slip(v_centre, omega, self.geometry)

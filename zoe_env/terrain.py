@@ -279,7 +279,7 @@ def _ramp(cfg: RampConfig) -> FloatArray:
     down = np.clip((cfg.total_length - s) / face, 0.0, 1.0)
     profile = cfg.height * np.minimum(up, down)
     centre = cfg.track_offset if cfg.side == "left" else -cfg.track_offset  # +y is left (MuJoCo)
-    across = np.abs(y - centre) <= 0.5 * cfg.ramp_width
+    across = np.abs(y - centre) <= 0.5 * cfg.ramp_width + 1e-9  # grid points on the edge belong to it
     return np.asarray(across[:, None] * profile[None, :])
 
 

@@ -30,7 +30,8 @@
         <joint type="hinge" axis="0 0 1" range="-0.785398 0.785398" damping="5" armature="0.01"/>
       </default>
       <default class="wheel">
-        <joint type="hinge" axis="0 1 0" damping="0" armature="0.01"/>
+        <!-- armature: reflected inertia of the geared drive; keeps the force-limited servo stable (README) -->
+        <joint type="hinge" axis="0 1 0" damping="0" armature="4"/>
         <!-- cylinder, axis along y: radius Rw = 0.325 m (Table I), 0.2 m wide -->
         <geom type="cylinder" size="0.325 0.1" zaxis="0 1 0" mass="3.95" rgba="0.15 0.15 0.15 1"/>
       </default>
