@@ -1,0 +1,42 @@
+"""A deterministic rollout digest, shared by in-process and spawned-process determinism tests."""
+
+from __future__ import annotations
+
+import hashlib
+
+import gymnasium as gym
+import numpy as np
+
+import zoe_env  # noqa: F401  (registers the ids)
+
+
+def _feed(h, value) -> None:
+    if isinstance(value, dict):
+        for key in sorted(value):
+            h.update(key.encode())
+            _feed(h, value[key])
+    elif isinstance(value, str):
+        h.update(value.encode())
+    else:
+        h.update(np.asarray(value).tobytes())
+
+
+def rollout_digest(env_id: str, seed: int, n_steps: int, **kwargs) -> str:
+    """Return a SHA-256 over every obs, reward, flag and info value of ``n_steps`` random steps."""
+    env = gym.make(env_id, **kwargs)
+    actions = np.random.default_rng(seed + 1000)
+    h = hashlib.sha256()
+    obs, info = env.reset(seed=seed)
+    _feed(h, obs)
+    _feed(h, info)
+    episode = 0
+    for _ in range(n_steps):
+        obs, reward, terminated, truncated, info = env.step(actions.uniform(-1, 1, 4).astype(np.float32))
+        for v in (obs, reward, terminated, truncated, info):
+            _feed(h, v)
+        if terminated or truncated:
+            episode += 1
+            obs, info = env.reset(seed=seed + episode)
+            _feed(h, obs)
+    env.close()
+    return h.hexdigest()

@@ -1,0 +1,118 @@
+"""The paper's controllers as policies: observation-only, SB3-compatible, finite and within limits."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+import zoe_env  # noqa: F401
+from zoe_env import interface, kinematics
+from zoe_env.controllers import Kinematic2D, Kinematic3D, roll_inferred_height
+from zoe_env.geometry import ZOE
+from zoe_env.interface import RoverState, TaskSignals
+
+HELD_OUT_SEEDS = range(10_000, 10_050)  # never used for tuning anything here
+
+
+def _obs(
+    steer=(0.0, 0.0), roll=0.0, pitch=0.0, axle_roll=0.0, wheel_rates=(0.0,) * 4, speed=0.5, curv=0.0, dh=0.0
+):
+    state = RoverState(
+        roll, pitch, 0.0, (0.0, 0.0, 0.0), steer[0], steer[1], axle_roll, tuple(wheel_rates), dh
+    )
+    return interface.observation(state, TaskSignals(speed, curv, 0.0, 0.0))
+
+
+def test_2d_policy_is_eq1_in_action_units():
+    obs = _obs(steer=(0.05, -0.02), curv=0.2, wheel_rates=(1.5,) * 4)
+    action, state = Kinematic2D(accel_limit=None).predict(obs)
+    assert state is None and action.dtype == np.float32 and action.shape == (4,)
+    expected = kinematics.wheel_velocities_2d(0.5, 5.0, 0.05, -0.02) / ZOE.wheel_radius / ZOE.wheel_rate_limit
+    np.testing.assert_allclose(action, expected, rtol=1e-6)
+
+
+def test_3d_policy_without_compensation_is_the_2d_policy():
+    obs = _obs(steer=(0.05, -0.02), roll=0.1, pitch=0.05, axle_roll=0.08, curv=-0.1, wheel_rates=(1.5,) * 4)
+    a2, _ = Kinematic2D().predict(obs)
+    a3, _ = Kinematic3D(use_theta_comp=False, use_s_comp=False).predict(obs)
+    np.testing.assert_array_equal(a2, a3)
+    a3c, _ = Kinematic3D(use_s_comp=False, accel_limit=None).predict(obs)
+    sol = kinematics.compensated_steer_angles(kinematics.nominal_steer_angle(-10.0), 0.08, 0.1, 0.05)
+    v = kinematics.wheel_velocities_3d(0.5, -10.0, 0.05, -0.02, sol.front, sol.rear, np.ones(4))
+    np.testing.assert_allclose(a3c, v / ZOE.wheel_radius / ZOE.wheel_rate_limit, rtol=1e-6)
+
+
+def test_acceleration_limit_bounds_each_step():
+    policy = Kinematic2D(accel_limit=0.5, dt=0.05)
+    step = 0.5 * 0.05 / ZOE.wheel_radius / ZOE.wheel_rate_limit
+    obs = _obs(speed=1.0)
+    prev, _ = policy.predict(obs, episode_start=np.array([True]))
+    assert np.all(np.abs(prev) <= step + 1e-7)  # from rest
+    for _ in range(10):
+        act, _ = policy.predict(obs, episode_start=np.array([False]))
+        assert np.all(np.abs(act - prev) <= step + 1e-7)
+        prev = act
+    # episode_start forgets the last command
+    again, _ = policy.predict(obs, episode_start=np.array([True]))
+    assert np.all(np.abs(again) <= step + 1e-7)
+
+
+def test_s_comp_state_resets_on_episode_start():
+    policy = Kinematic3D(accel_limit=None)
+    rates = (1.5,) * 4
+    first, _ = policy.predict(_obs(wheel_rates=rates), episode_start=np.array([True]))
+    climb, _ = policy.predict(_obs(wheel_rates=rates, dh=0.02), episode_start=np.array([False]))
+    assert np.all(climb > first)  # a rising robot scales every wheel's feedforward up
+    restart, _ = policy.predict(_obs(wheel_rates=rates, dh=0.02), episode_start=np.array([True]))
+    np.testing.assert_array_equal(restart, first)
+
+
+def test_roll_inferred_height():
+    assert roll_inferred_height(0.0, 0.0) == pytest.approx(ZOE.joint_to_contact)
+    # FL wheel on the 0.41 m ramp top: the front joint rises about 0.205 m, the origin half that
+    rise = roll_inferred_height(math.radians(7.28), math.radians(7.28)) - ZOE.joint_to_contact
+    assert rise == pytest.approx(0.096, abs=0.005)
+    policy = Kinematic3D(dh_source="roll", accel_limit=None)
+    a, _ = policy.predict(_obs(wheel_rates=(1.5,) * 4, dh=0.5))  # the observation's Δh is ignored
+    b, _ = Kinematic3D(accel_limit=None).predict(_obs(wheel_rates=(1.5,) * 4))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_bad_observations_and_options():
+    with pytest.raises(ValueError, match="observation must have shape"):
+        Kinematic2D().predict(np.zeros(5))
+    with pytest.raises(ValueError, match="dh_source"):
+        Kinematic3D(dh_source="lidar")
+    with pytest.raises(ValueError, match="accel_limit"):
+        Kinematic2D(accel_limit=-1.0)
+    with pytest.raises(ValueError, match="slope_smoothing"):
+        Kinematic3D(slope_smoothing=1.0)
+
+
+@pytest.mark.parametrize("cls", [Kinematic2D, Kinematic3D])
+def test_controllers_command_finite_rates_within_limits_on_held_out_seeds(cls):
+    env = gym.make("ZoeRough-v0").unwrapped
+    policy = cls.for_env(env)
+    for seed in HELD_OUT_SEEDS:
+        obs, _ = env.reset(seed=seed)
+        for k in range(40):
+            action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
+            assert action.shape == (4,) and np.all(np.isfinite(action))
+            assert np.all(np.abs(action) <= 1.0)
+            obs, _, terminated, truncated, info = env.step(action)
+            assert not info["action_clipped"]
+            if terminated or truncated:
+                break
+
+
+def test_sb3_evaluate_policy_runs_the_controllers_unchanged():
+    venv = make_vec_env("ZoeRough-v0", n_envs=2, seed=0, env_kwargs={"episode_length": 2.0})
+    for policy in (Kinematic2D.for_env(venv), Kinematic3D.for_env(venv)):
+        rewards, lengths = evaluate_policy(policy, venv, n_eval_episodes=2, return_episode_rewards=True)
+        assert len(rewards) == 2 and all(np.isfinite(rewards)) and all(n > 10 for n in lengths)
+    venv.close()
