@@ -37,3 +37,28 @@ def test_console_script_installed():
     assert exe is not None, "the `zoe` console script is not on PATH; install the package with pip"
     out = subprocess.run([exe, "--help"], capture_output=True, text=True, check=True).stdout
     assert "usage: zoe" in out
+
+
+def test_run_prints_a_heading_error_summary(capsys):
+    assert main(["run", "--env", "ZoeFlat-v0", "--policy", "kinematic2d", "--kw", "episode_length=2"]) == 0
+    out = capsys.readouterr().out
+    assert "final_heading_error_deg" in out and "physics_error                None" in out
+    progress = float(next(line.split()[-1] for line in out.splitlines() if "progress_m" in line))
+    assert progress >= 2.0
+
+
+def test_run_records_a_video(tmp_path, capsys):
+    path = tmp_path / "flat.gif"
+    args = ["run", "--env", "ZoeFlat-v0", "--kw", "episode_length=0.5", "--video", str(path), "--fps", "4"]
+    assert main([*args, "--width", "64", "--height", "48"]) == 0
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(path)
+    assert len(frames) >= 4 and frames[0].shape[:2] == (48, 64)
+
+
+def test_run_rejects_unknown_policy_and_bad_kwargs():
+    with pytest.raises(SystemExit):
+        main(["run", "--policy", "telepathy"])
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        main(["run", "--kw", "speed"])

@@ -15,7 +15,7 @@ from zoe_env.sim import C_PAPER_FROM_MUJOCO, ZoeSim
 @pytest.fixture(scope="module")
 def rough_sim():
     cfg = T.RoughConfig(length=16.0, width=8.0)
-    sim = ZoeSim(cfg, frame_skip=25)
+    sim = ZoeSim(cfg, control_rate=20.0)
     sim.set_terrain(T.generate(cfg, np.random.default_rng(0)))
     return sim
 

@@ -47,7 +47,7 @@ def test_generators_use_only_the_given_rng(monkeypatch):
 
 
 def _roughness_over_seeds(cfg, seeds=range(20)):
-    rough = cfg.distance_from_pad() > cfg.taper_length  # past the pad and its taper
+    rough = cfg.fully_rough()  # past the pad and its taper, before the end taper
     stats = [
         T.measure_roughness(T.generate(cfg, np.random.default_rng(s)).heights[:, rough], cfg.resolution)
         for s in seeds
@@ -56,8 +56,13 @@ def _roughness_over_seeds(cfg, seeds=range(20)):
 
 
 def test_rough_matches_the_papers_rms_and_correlation_length():
-    """Defaults (σ 0.15 m, ℓ 0.75 m): every one of 20 seeds is within 10 % of both."""
-    cfg = T.RoughConfig()
+    """Defaults (σ 0.15 m, ℓ 0.75 m): every one of 20 seeds is within 10 % of both.
+
+    Measured on a 40 m x 20 m patch (the estimate scatters by 2.5 % there): on the envs'
+    14 m x 10 m patch the estimate of ℓ alone scatters by about 5 % from seed to seed, with
+    single seeds 11 % off, while its mean over seeds stays within 1 %.
+    """
+    cfg = T.RoughConfig(length=49.0, width=20.0, rough_length=40.0)
     rms, corr = _roughness_over_seeds(cfg)
     np.testing.assert_allclose(rms, 0.15, rtol=0.10)
     np.testing.assert_allclose(corr, 0.75, rtol=0.10)
@@ -66,7 +71,7 @@ def test_rough_matches_the_papers_rms_and_correlation_length():
 
 def test_rough_follows_other_parameters():
     """σ 0.08 m, ℓ 1.2 m: unbiased over 20 seeds (single seeds scatter by about 6 %)."""
-    cfg = T.RoughConfig(rms_height=0.08, correlation_length=1.2, length=30.0, width=24.0)
+    cfg = T.RoughConfig(rms_height=0.08, correlation_length=1.2, length=49.0, width=24.0, rough_length=40.0)
     rms, corr = _roughness_over_seeds(cfg)
     np.testing.assert_allclose(rms, 0.08, rtol=0.10)
     assert abs(corr.mean() / 1.2 - 1) < 0.03
@@ -77,7 +82,7 @@ def test_measure_roughness_on_a_known_gaussian_bump_field():
     """The estimator itself: a separable field with C(r) = exp(-r²/ℓ²) along x is read back."""
     rng = np.random.default_rng(0)
     cfg = T.RoughConfig(correlation_length=0.5, length=40.0, width=20.0)
-    h = T.generate(cfg, rng).heights[:, cfg.distance_from_pad() > 1.0]
+    h = T.generate(cfg, rng).heights[:, cfg.fully_rough()]
     _, ell = T.measure_roughness(h, cfg.resolution)
     assert ell == pytest.approx(0.5, rel=0.1)
 
@@ -88,6 +93,17 @@ def test_start_pad_is_flat_and_rover_starts_on_it():
         pad = cfg.distance_from_pad() <= 0.0
         assert np.all(hf.heights[:, pad] == 0.0), type(cfg).__name__
         assert -0.5 * cfg.length < cfg.start_x < -0.5 * cfg.length + cfg.pad_length
+
+
+def test_rough_patch_ends_on_flat_ground():
+    cfg = T.RoughConfig()
+    hf = T.generate(cfg, np.random.default_rng(0))
+    x, _ = cfg.grid()
+    end = cfg.start_x - cfg.start_offset + cfg.pad_length + 2 * cfg.taper_length + cfg.rough_length
+    assert np.all(hf.heights[:, x >= end] == 0.0)
+    assert cfg.fully_rough().sum() * cfg.resolution == pytest.approx(cfg.rough_length, abs=2 * cfg.resolution)
+    # the default episode (20 m) ends on that flat ground
+    assert cfg.start_x + 20.0 > end + 1.91
 
 
 def test_ramp_shape_matches_the_paper():

@@ -38,6 +38,94 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+POLICY_NAMES = ("kinematic2d", "kinematic3d", "zero")
+
+
+def make_policy(name: str, env: object) -> object:
+    """Return the named built-in policy, set up for ``env``'s control period."""
+    from zoe_env.controllers import Kinematic2D, Kinematic3D
+
+    if name == "kinematic2d":
+        return Kinematic2D.for_env(env)
+    if name == "kinematic3d":
+        return Kinematic3D.for_env(env)
+    if name == "zero":
+        return _ZeroPolicy()
+    raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICY_NAMES)}")
+
+
+class _ZeroPolicy:
+    """Stand still: every wheel commanded to 0 (a floor for any score)."""
+
+    def predict(
+        self,
+        observation: object,
+        state: object = None,
+        episode_start: object = None,
+        deterministic: bool = True,
+    ) -> tuple[object, None]:
+        import numpy as np
+
+        return np.zeros(4, dtype=np.float32), None
+
+
+def _parse_kwargs(pairs: Sequence[str]) -> dict[str, object]:
+    """Turn ``KEY=VALUE`` strings into env kwargs (numbers parsed, ``inf`` allowed)."""
+    out: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"zoe: --kw expects KEY=VALUE, got {pair!r}")
+        try:
+            out[key] = float(value) if value.lower() not in ("true", "false") else value.lower() == "true"
+        except ValueError:
+            out[key] = value
+    return out
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Drive one episode and print its heading-error summary (optionally record a video)."""
+    import gymnasium as gym
+
+    import zoe_env  # noqa: F401  (registers the ids)
+    from zoe_env.rollout import run_episode
+
+    kwargs = _parse_kwargs(args.kw)
+    if args.video:
+        kwargs.update(render_mode="rgb_array", width=args.width, height=args.height)
+    env = gym.make(args.env, **kwargs)
+    policy = make_policy(args.policy, env.unwrapped)
+    frames: list[object] = []
+    every = max(1, round(1.0 / (env.unwrapped.dt * args.fps))) if args.video else 0
+    counter = [0]
+
+    def record(info: dict[str, object]) -> None:
+        if counter[0] % every == 0:  # one frame per 1/fps of simulated time
+            frames.append(env.render())
+        counter[0] += 1
+
+    summary = run_episode(env, policy, args.seed, on_step=record if args.video else None)
+    env.close()
+    print(f"{args.env}  policy={args.policy}  seed={args.seed}")
+    for key, value in summary.as_dict().items():
+        print(f"  {key:<28} {value:.4f}" if isinstance(value, float) else f"  {key:<28} {value}")
+    if args.video:
+        _write_video(args.video, frames, args.fps)
+        print(f"  video: {args.video} ({len(frames)} frames)")
+    return 0 if summary.physics_error is None else 1
+
+
+def _write_video(path: str, frames: Sequence[object], fps: float) -> None:
+    try:
+        import imageio.v2 as imageio
+    except ImportError:
+        raise SystemExit("zoe: --video needs the viz extra: pip install 'zoe-env[viz]'") from None
+    if path.endswith(".gif"):
+        imageio.mimsave(path, list(frames), duration=1.0 / fps, loop=0)
+    else:
+        imageio.mimsave(path, list(frames), fps=fps, macro_block_size=1)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``zoe`` command."""
     parser = argparse.ArgumentParser(prog="zoe", description="zoe_env: the Zoë passive-steering benchmark")
@@ -46,11 +134,25 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="print the 2-D and 3-D commands for the paper's ramp pose")
     demo.add_argument("--speed", type=float, default=0.15, help="commanded speed, m/s (paper: 0.15)")
     demo.set_defaults(func=_demo)
+
+    run = sub.add_parser("run", help="drive one episode and print its heading-error summary")
+    run.add_argument("--env", default="ZoeRamp-v0", help="a registered env id (default ZoeRamp-v0)")
+    run.add_argument("--policy", default="kinematic3d", choices=POLICY_NAMES)
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--kw", action="append", default=[], metavar="KEY=VALUE", help="env kwarg, repeatable")
+    run.add_argument("--video", metavar="PATH", help="render offscreen to PATH (.mp4 or .gif)")
+    run.add_argument("--fps", type=float, default=10.0, help="video frames per second of sim time")
+    run.add_argument("--width", type=int, default=480)
+    run.add_argument("--height", type=int, default=360)
+    run.set_defaults(func=_run)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``zoe`` command line and return its exit status."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering on headless machines
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -56,6 +56,9 @@ class _State:
     last_speeds: FloatArray | None = None
     last_height: float | None = None
     fallbacks: int = 0
+    # diagnostics of the last step (for plots of the paper's figures)
+    theta_comp: tuple[float, float] = (0.0, 0.0)
+    s_comp: FloatArray = field(default_factory=lambda: np.ones(4))
 
 
 @dataclass
@@ -181,6 +184,13 @@ class Kinematic3D(_Base):
         """Return how many times Algorithm 1 did not converge (over all envs, this episode)."""
         return sum(s.fallbacks for s in self._states)
 
+    def diagnostics(self, env_index: int = 0) -> dict[str, FloatArray]:
+        """Return the last step's θ̃comp (rad), s_comp and Algorithm 2 slopes (rad) of one env."""
+        if not self._states:
+            raise RuntimeError("diagnostics() needs at least one predict() call")
+        st = self._states[env_index]
+        return {"theta_comp": np.array(st.theta_comp), "s_comp": st.s_comp.copy(), "slopes": st.scaler.slopes}
+
     def _rim_speeds(self, fields: dict[str, Any], st: _State) -> FloatArray:
         speed, radius = self._command(fields)
         front, rear = (float(v) for v in fields["steer"])
@@ -202,6 +212,7 @@ class Kinematic3D(_Base):
             else:
                 dh = fields["dh_robot"]
             s_comp = st.scaler.update(front, rear, phi, gamma, beta, dh, fields["wheel_rates"], self.dt)
+        st.theta_comp, st.s_comp = (comp_f, comp_r), s_comp
         return kinematics.wheel_velocities_3d(
             speed, radius, front, rear, comp_f, comp_r, s_comp, self.kp, self.geometry
         )

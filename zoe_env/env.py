@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import math
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any, SupportsFloat
 
@@ -85,6 +86,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
     | | | `info["action_rejected"]`, instead of raising `ValueError` |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
     | `width`, `height` | `640`, `480` | size of rendered frames, pixels |
+    | `model_edit` | `None` | advanced: a function applied to the `mujoco.MjSpec` before it compiles |
 
     ## Version History
 
@@ -110,6 +112,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
+        model_edit: Callable[[Any], None] | None = None,
     ) -> None:
         super().__init__()
         self.terrain_config = _terrain_config(terrain)
@@ -153,11 +156,8 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
 
-        timestep = 0.002  # the scene's <option timestep>; checked below
-        self.frame_skip = max(1, round(1.0 / (self.control_rate * timestep)))
-        self.sim = ZoeSim(self.terrain_config, self.frame_skip)
-        if abs(self.sim.model.opt.timestep - timestep) > 1e-12:
-            raise RuntimeError("scene.xml's timestep changed: update ZoeEnv's frame_skip computation")
+        self.sim = ZoeSim(self.terrain_config, self.control_rate, model_edit=model_edit)
+        self.frame_skip = self.sim.frame_skip
         self.model, self.data = self.sim.model, self.sim.data
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
         self.observation_space = interface.observation_space()

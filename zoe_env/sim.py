@@ -9,6 +9,7 @@ yaw then follow eq. (7) (:func:`zoe_env.kinematics.body_angles_from_matrix`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,13 +60,20 @@ class ZoeSim:
     ``terrain``); :meth:`set_terrain` rewrites the heights in place, without recompiling.
     """
 
-    def __init__(self, terrain: TerrainConfig, frame_skip: int, geometry: RoverGeometry = ZOE) -> None:
-        if frame_skip < 1:
-            raise ValueError(f"frame_skip must be >= 1, got {frame_skip}")
+    def __init__(
+        self,
+        terrain: TerrainConfig,
+        control_rate: float = 20.0,
+        geometry: RoverGeometry = ZOE,
+        model_edit: Callable[[mujoco.MjSpec], None] | None = None,
+    ) -> None:
+        if not (math.isfinite(control_rate) and control_rate > 0):
+            raise ValueError(f"control_rate must be a finite rate > 0 Hz, got {control_rate!r}")
         self.geometry = geometry
-        self.frame_skip = int(frame_skip)
         self.terrain_config = terrain
         spec = mujoco.MjSpec.from_file(str(assets.scene_path()))
+        if model_edit is not None:
+            model_edit(spec)  # experiments: e.g. another timestep or wheel geometry
         hfield = spec.hfields[0]
         nrow, ncol = terrain.shape
         hfield.nrow, hfield.ncol = nrow, ncol
@@ -79,6 +87,8 @@ class ZoeSim:
         spec.geom(assets.TERRAIN_GEOM).pos = [0.0, 0.0, terrain.min_height]
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
+        # physics steps per control step; the control period is rounded to whole steps
+        self.frame_skip = max(1, round(1.0 / (control_rate * self.model.opt.timestep)))
         self.heightfield: Heightfield | None = None
         self._renderers: list[Any] = []
         m = self.model

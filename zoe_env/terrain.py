@@ -117,7 +117,7 @@ class RampConfig(TerrainConfig):
     distance: float = 3.0  # m from the rover's start to the ramp
     length: float = 14.0
     width: float = 6.0
-    resolution: float = 0.05  # 2 cm changed the 2-D ramp error by 0.03° and cost 4x (README)
+    resolution: float = 0.1  # 2 and 5 cm changed the ramp errors by <= 0.03° at 4x and 2x the cost
     max_height: float = 0.5
 
     def __post_init__(self) -> None:
@@ -152,14 +152,20 @@ class RoughConfig(TerrainConfig):
     """Random rough terrain with a Gaussian autocorrelation C(r) = σ² exp(-r²/ℓ²).
 
     Defaults are the paper's simulation: RMS height σ = 0.15 m, correlation length ℓ = 0.75 m.
-    The surface fades in from the pad over ``taper_length`` with a raised cosine and is clipped
-    to ±``clip_sigma`` σ so that it fits the heightfield's fixed height range.
+    The surface fades in from the pad over ``taper_length`` with a raised cosine, stays fully
+    rough for ``rough_length``, fades out again and ends flat, so that the final heading error is
+    read on flat ground as the paper does (A19). It is clipped to ±``clip_sigma`` σ so that it
+    fits the heightfield's fixed height range.
     """
 
     kind: Literal["rough"] = field(default="rough", init=False)
     rms_height: float = 0.15  # σ, m (paper)
     correlation_length: float = 0.75  # ℓ, m (paper)
-    taper_length: float = 1.0  # m over which the roughness fades in after the pad
+    taper_length: float = 1.0  # m over which the roughness fades in after the pad (and out after)
+    rough_length: float = 14.0  # m of full roughness; inf: rough to the map's far edge
+    # 10 cm resolves ℓ = 0.75 m with 7.5 cells (linear interpolation errs by ~σ h²/(8 ℓ²) = 0.3 mm)
+    # at twice the speed of 5 cm (README)
+    resolution: float = 0.1
     clip_sigma: float = 4.0  # clip at ±4σ (a Gaussian exceeds it in 0.006 % of cells)
     length: float = 30.0
     min_height: float = -0.7
@@ -178,11 +184,25 @@ class RoughConfig(TerrainConfig):
                 f"RoughConfig: ±{self.clip_sigma}σ = ±{self.clip_sigma * self.rms_height:.3f} m does not fit "
                 f"the height range [{self.min_height}, {self.max_height}] m"
             )
+        if not self.rough_length > 0.0:
+            raise ValueError(f"RoughConfig.rough_length must be > 0 m, got {self.rough_length!r}")
         if self.correlation_length < 2.0 * self.resolution:
             raise ValueError(
                 f"RoughConfig: correlation_length {self.correlation_length} m is under two cells "
                 f"of resolution {self.resolution} m"
             )
+
+    def envelope(self) -> FloatArray:
+        """Return, per column, the roughness amplitude in [0, 1]: 0 on the pad and past the patch."""
+        d = self.distance_from_pad()
+        fade_in = _raised_cosine(d, self.taper_length)
+        end = self.taper_length + self.rough_length
+        fade_out = 1.0 - _raised_cosine(d - end, self.taper_length)
+        return np.asarray(fade_in * fade_out)
+
+    def fully_rough(self) -> NDArray[np.bool_]:
+        """Return, per column, whether the surface there has its full amplitude."""
+        return np.asarray(self.envelope() >= 1.0 - 1e-12)
 
 
 @dataclass(frozen=True)
@@ -300,7 +320,7 @@ def _rough(cfg: RoughConfig, rng: np.random.Generator) -> FloatArray:
     field_ = np.fft.irfft2(np.fft.rfft2(noise) * filt, s=shape)[margin:-margin, margin:-margin]
     field_ *= cfg.rms_height / field_.std()
     np.clip(field_, -cfg.clip_sigma * cfg.rms_height, cfg.clip_sigma * cfg.rms_height, out=field_)
-    return np.asarray(field_ * _raised_cosine(cfg.distance_from_pad(), cfg.taper_length)[None, :])
+    return np.asarray(field_ * cfg.envelope()[None, :])
 
 
 def _step(cfg: StepConfig) -> FloatArray:

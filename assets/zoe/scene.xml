@@ -10,7 +10,7 @@
   <option timestep="0.002" integrator="implicitfast" cone="pyramidal"/>
 
   <visual>
-    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
+    <headlight diffuse="0.3 0.3 0.3" ambient="0.25 0.25 0.25" specular="0 0 0"/>
     <global offwidth="640" offheight="480"/>
     <quality shadowsize="0"/>
   </visual>
@@ -25,7 +25,7 @@
   </asset>
 
   <worldbody>
-    <light pos="0 0 10" dir="0 0 -1" directional="true" castshadow="false"/>
+    <light pos="0 0 10" dir="0.6 -0.3 -0.6" directional="true" castshadow="false" diffuse="0.7 0.7 0.7"/>
     <!-- friction 1.0 as on the wheels: MuJoCo combines two geoms' friction by the maximum -->
     <geom name="terrain" type="hfield" hfield="terrain" material="ground" contype="1" conaffinity="1"
           condim="3" friction="1.0 0.005 0.0001"/>

@@ -51,7 +51,7 @@
             rgba="0.6 0.6 0.6 1"/>
       <site name="imu" pos="0 0 0" size="0.03"/>
       <!-- follows the rover's position, not its orientation: steady video on rough ground -->
-      <camera name="track" mode="track" pos="-5.5 4.5 3.2" xyaxes="-0.633 -0.774 0 0.35 -0.286 0.892"/>
+      <camera name="track" mode="track" pos="-2.5 5.5 2.2" xyaxes="-0.878 -0.479 0 0.146 -0.267 0.952"/>
 
       <body name="front_axle" pos="0.955 0 0">
         <joint name="front_roll" class="passive_roll"/>
