@@ -91,10 +91,9 @@ def main() -> None:
     print("Ramp under the left wheels, 0.15 m/s (paper: 2-D 2.4 deg, 3-D eliminates it)")
     print(f"{'candidate':<48} {'2-D (deg)':>9} {'3-D (deg)':>9} {'3-D cut':>8} {'speed':>6}")
     for name, r in rows:
-        print(
+        speed = r["real_time_factor"] / base
+        print(f"{name:<48} {r['2d']:9.2f} {r['3d']:9.2f} {r['cut_pct']:7.0f}% {speed:6.2f}")
     print(f"(speed: real-time factor against the chosen configuration's {base:.1f} x real time)")
-        )
-    print(f"(speed: real-time factor as a ratio to the chosen configuration's {base:.1f} x real time)")
     print()
     print("Flat ground, 20 m straight, 2-D law: heading drift")
     cylinder, sphere = straight_drift(), straight_drift(_sphere_wheels)
