@@ -37,7 +37,7 @@ def _sphere_wheels(spec: mujoco.MjSpec) -> None:
         geom.size = [0.325, 0, 0]
 
 
-def ramp(resolution: float = 0.05, control_rate: float = 20.0, edit: Any = None) -> dict[str, float]:
+def ramp(resolution: float = 0.1, control_rate: float = 20.0, edit: Any = None) -> dict[str, float]:
     """Return the 2-D and 3-D final heading errors (deg) on the paper's left ramp and the speed."""
     cfg = terrain.RampConfig(side="left", resolution=resolution)
     out: dict[str, float] = {}

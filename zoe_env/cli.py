@@ -145,6 +145,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--width", type=int, default=480)
     run.add_argument("--height", type=int, default=360)
     run.set_defaults(func=_run)
+
+    from zoe_env import reproduce
+
+    rep = sub.add_parser("reproduce", help="reproduce the paper's experiments (ramp, rough, arcs)")
+    reproduce.add_arguments(rep)
+    rep.set_defaults(func=reproduce.main)
     return parser
 
 

@@ -334,6 +334,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
             "wheel_slip": truth.wheel_slip,
             "slip_valid": truth.slip_valid,
             "terrain_under_wheels": truth.terrain_under_wheels,
+            "wheel_centres": truth.wheel_centres,
             "contact_normal_force": truth.contact_normal_force,
             "body_contact": truth.body_contact,
             "action_clipped": clipped,

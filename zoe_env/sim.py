@@ -284,9 +284,13 @@ class ZoeSim:
         slip = np.zeros(4)
         valid = np.zeros(4, dtype=bool)
         for i in range(4):
-            axle = self._axles[i // 2]
-            forward = d.xmat[axle].reshape(3, 3)[:, 0]  # the axle's x axis: the wheel's rolling direction
-            v_centre = float(self._centre_velocity[i] @ forward)
+            frame = d.xmat[self._axles[i // 2]].reshape(3, 3)
+            spin_axis, forward = frame[:, 1], frame[:, 0]
+            v = self._centre_velocity[i]
+            # speed in the wheel's plane (normal to its spin axis): climbing and descending
+            # count in full; the sign says whether the centre moves forward or back
+            in_plane = v - (v @ spin_axis) * spin_axis
+            v_centre = math.copysign(float(np.linalg.norm(in_plane)), float(v @ forward))
             omega = state.wheel_rates[i]
             if abs(omega * self.geometry.wheel_radius) >= _SLIP_MIN_RIM_SPEED:
                 slip[i] = wheel_slip(v_centre, omega, self.geometry)
