@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 PURE := zoe_env/geometry.py zoe_env/kinematics.py zoe_env/terrain.py zoe_env/interface.py zoe_env/task.py zoe_env/controllers.py
 export MUJOCO_GL ?= egl
 
-.PHONY: run test lint format type pytest bench clean
+.PHONY: run test lint format type pytest bench reproduce clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,8 +19,8 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/python -m pip install -e '.[rl,viz,dev]'
 	touch $@
 
-run: $(VENV)/.installed  ## the main job
-	$(BIN)/zoe demo
+run: $(VENV)/.installed  ## the main job: the leaderboard on its default suite
+	$(BIN)/zoe leaderboard
 
 test: lint type pytest  ## everything CI checks
 
@@ -40,6 +40,9 @@ pytest: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(BIN)/python benchmarks/bench_kinematics.py
+
+reproduce: $(VENV)/.installed  ## the paper's experiments, figures in docs/figures
+	$(BIN)/zoe reproduce --json docs/reproduction.json --plots docs/figures
 
 clean:
 	rm -rf $(VENV) build dist .pytest_cache .mypy_cache .ruff_cache

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from zoe_env import interface, terrain
+from zoe_env.controllers import roll_inferred_height
 from zoe_env.geometry import ZOE
 from zoe_env.sim import PhysicsError, ZoeSim
 from zoe_env.task import ArcPath, PathErrors, RewardWeights, reward_terms
@@ -26,9 +27,10 @@ TERRAIN_PRESETS: dict[str, terrain.TerrainConfig] = {
     "flat": terrain.FlatConfig(length=30.0, width=30.0, resolution=0.25),
     "rough": terrain.RoughConfig(),  # the paper's: σ = 0.15 m, ℓ = 0.75 m
     "rough_mild": terrain.RoughConfig(rms_height=0.05),
-    "rough_extreme": terrain.RoughConfig(
-        rms_height=0.25, correlation_length=0.6, min_height=-1.0, max_height=1.0
-    ),
+    # rougher but still passable: σ 0.25 m (ℓ 0.6 m) stalled both controllers on every seed tried
+    "rough_extreme": terrain.RoughConfig(rms_height=0.2, min_height=-0.85, max_height=0.85),
+    # 24 m wide with a 4 m rough patch: an R = 10 m quarter turn crosses it and ends on flat ground
+    "rough_arc": terrain.RoughConfig(width=24.0, rough_length=4.0),
     "ramp_left": terrain.RampConfig(side="left"),  # the paper's ramp under the left wheels
     "ramp_right": terrain.RampConfig(side="right"),
     "step": terrain.StepConfig(),
@@ -84,6 +86,8 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
     | `mass_range` | `None` | (low, high) scale of the chassis mass and inertia, drawn per reset |
     | `reject_invalid_actions` | `False` | NaN/inf actions hold the last command, reported in |
     | | | `info["action_rejected"]`, instead of raising `ValueError` |
+    | `dh_robot_source` | `"truth"` | Δh_robot in the observation: `"truth"` (the sim's) or `"roll"` |
+    | | | (inferred from roll assuming only positive obstacles, as on the real Zoë) |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
     | `width`, `height` | `640`, `480` | size of rendered frames, pixels |
     | `model_edit` | `None` | advanced: a function applied to the `mujoco.MjSpec` before it compiles |
@@ -109,6 +113,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         friction_range: tuple[float, float] | None = None,
         mass_range: tuple[float, float] | None = None,
         reject_invalid_actions: bool = False,
+        dh_robot_source: str = "truth",
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
@@ -149,6 +154,10 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         self.friction_range = _range("friction_range", friction_range)
         self.mass_range = _range("mass_range", mass_range)
         self.reject_invalid_actions = bool(reject_invalid_actions)
+        if dh_robot_source not in ("truth", "roll"):
+            raise ValueError(f"dh_robot_source must be 'truth' or 'roll', got {dh_robot_source!r}")
+        self.dh_robot_source = dh_robot_source
+        self._roll_height: float | None = None
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
@@ -192,6 +201,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
             self.sim.set_mass_scale(float(self.np_random.uniform(*self.mass_range)))
         self.sim.reset(self.terrain_config.start_x, 0.0, 0.0)
         self._path.reset()
+        self._roll_height = None
         self._needs_reset = False
         self._last_action = np.zeros(4)
         self._steps = 0
@@ -291,6 +301,12 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
 
     def _observe(self, state: interface.RoverState, heading_error: float, cross_track: float) -> FloatArray:
         task = interface.TaskSignals(self.speed, self._path.curvature, heading_error, cross_track)
+        if self.dh_robot_source == "roll":
+            # the real Zoë's estimate: inferred from roll, assuming only positive obstacles
+            height = roll_inferred_height(state.roll, state.axle_roll)
+            previous = height if self._roll_height is None else self._roll_height
+            self._roll_height = height
+            state = replace(state, dh_robot=height - previous)
         if self.sensor_noise > 0.0:
             state, task = self._noisy(state, task)
         return interface.observation(state, task)
@@ -335,6 +351,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
             "slip_valid": truth.slip_valid,
             "terrain_under_wheels": truth.terrain_under_wheels,
             "wheel_centres": truth.wheel_centres,
+            "wheel_power": truth.wheel_power,
             "contact_normal_force": truth.contact_normal_force,
             "body_contact": truth.body_contact,
             "action_clipped": clipped,

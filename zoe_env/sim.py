@@ -51,6 +51,7 @@ class RoverTruth:
     slip_valid: FloatArray  # (4,) bool: False where the wheel hardly turns
     contact_normal_force: FloatArray  # (4,) N per wheel
     body_contact: bool  # the chassis touches the terrain
+    wheel_power: float  # W: sum over the wheels of |motor torque x wheel rate| at this instant
 
 
 class ZoeSim:
@@ -101,6 +102,8 @@ class ZoeSim:
         self._wheel_geoms = [mujoco.mj_name2id(m, obj.mjOBJ_GEOM, n) for n in assets.WHEEL_GEOMS]
         self._axles = [mujoco.mj_name2id(m, obj.mjOBJ_BODY, n) for n in assets.AXLE_BODIES]
         self._free_qpos = m.jnt_qposadr[mujoco.mj_name2id(m, obj.mjOBJ_JOINT, "root")]
+        # actuator i drives wheel joint i (FL, FR, RL, RR): their velocity dofs, in actuator order
+        self._wheel_dofs = np.array([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in range(m.nu)])
         self._wheel_angle_adr = [self._sensor_adr(n) for n in assets.WHEEL_ANGLE_SENSORS]
         self._adr = {
             n: self._sensor_adr(n)
@@ -307,7 +310,10 @@ class ZoeSim:
                 if g in pair:
                     mujoco.mj_contactForce(m, d, k, f6)
                     force[i] += f6[0]
+        wheel_dofs = self._wheel_dofs
+        power = float(np.sum(np.abs(d.actuator_force * d.qvel[wheel_dofs])))
         return RoverTruth(
+            wheel_power=power,
             position=self.position(),
             yaw=state.yaw,
             wheel_centres=centres,

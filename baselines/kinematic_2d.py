@@ -1,0 +1,10 @@
+"""Leaderboard entry: the paper's 2-D controller, eq. (1), in the form any submission takes."""
+
+from __future__ import annotations
+
+from zoe_env.controllers import Kinematic2D
+
+
+def make_policy(observation_space, action_space):
+    """Return the 2-D controller at the envs' 20 Hz control rate (roll compensation off)."""
+    return Kinematic2D(dt=0.05)

@@ -1,0 +1,1 @@
+"""The heading-error leaderboard: a versioned scenario suite, sandboxed evaluation, a store, reports."""

@@ -1,0 +1,212 @@
+"""Submissions, and the sandboxed process that runs a submitted policy.
+
+A submission is one of:
+
+* a Python file (``path/to/entry.py``) or an importable module (``package.module``) that
+  defines ``make_policy(observation_space, action_space)`` returning an object with
+  stable-baselines3's ``predict(obs, state, episode_start, deterministic)``;
+* a stable-baselines3 model: ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:agents/ppo.zip``).
+
+The policy runs in its own spawned process and sees only observations: never the
+simulator, the seed or ``info``. :class:`PolicyProcess` enforces per-call time limits and
+turns an exception, a hang, a NaN or a wrong shape into a :class:`PolicyFailure`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib
+import importlib.util
+import multiprocessing as mp
+import traceback
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PolicyFailure", "PolicyProcess", "Submission", "package_hash", "parse_submission"]
+
+_PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+
+
+class PolicyFailure(RuntimeError):
+    """The submitted policy raised, hung, or returned an invalid action."""
+
+
+@dataclass(frozen=True)
+class Submission:
+    """A parsed submission spec: its display name, how to load it and the hash of its code."""
+
+    name: str
+    spec: str
+    code_hash: str
+
+
+def package_hash() -> str:
+    """Return a hash of zoe_env's own code and model: results depend on them too."""
+    h = hashlib.sha256()
+    files = sorted(_PACKAGE_ROOT.rglob("*.py"))
+    assets = _PACKAGE_ROOT.parent / "assets" / "zoe"
+    files += (
+        sorted(assets.glob("*.xml")) if assets.is_dir() else sorted((_PACKAGE_ROOT / "assets").rglob("*.xml"))
+    )
+    for path in files:
+        h.update(path.relative_to(path.parents[1]).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def parse_submission(spec: str) -> Submission:
+    """Return the :class:`Submission` for ``spec``; raise ValueError naming what is wrong."""
+    base = package_hash()
+    if spec.startswith("sb3:"):
+        parts = spec.split(":", 2)
+        if len(parts) != 3 or not parts[1] or not parts[2]:
+            raise ValueError(f"an SB3 submission is sb3:ALGO:PATH.zip, got {spec!r}")
+        path = Path(parts[2])
+        if not path.is_file():
+            raise ValueError(f"SB3 model file not found: {path}")
+        digest = hashlib.sha256(path.read_bytes() + base.encode()).hexdigest()
+        return Submission(f"{parts[1].lower()}:{path.stem}", spec, digest[:16])
+    path = Path(spec)
+    if path.suffix == ".py":
+        if not path.is_file():
+            raise ValueError(f"submission file not found: {path}")
+        digest = hashlib.sha256(path.read_bytes() + base.encode()).hexdigest()
+        return Submission(path.stem, str(path.resolve()), digest[:16])
+    found = importlib.util.find_spec(spec)
+    if found is None or found.origin is None:
+        raise ValueError(f"submission {spec!r} is neither a .py file, an importable module nor sb3:ALGO:PATH")
+    digest = hashlib.sha256(Path(found.origin).read_bytes() + base.encode()).hexdigest()
+    return Submission(spec.rsplit(".", 1)[-1], spec, digest[:16])
+
+
+def _load_policy(spec: str) -> Any:
+    from zoe_env import interface
+
+    if spec.startswith("sb3:"):
+        _, algo, path = spec.split(":", 2)
+        import stable_baselines3
+
+        cls = getattr(stable_baselines3, algo, None)
+        if cls is None:
+            raise ValueError(f"stable_baselines3 has no algorithm {algo!r}")
+        return cls.load(path, device="cpu")
+    if spec.endswith(".py"):
+        module_spec = importlib.util.spec_from_file_location("zoe_submission", spec)
+        if module_spec is None or module_spec.loader is None:
+            raise ValueError(f"cannot load {spec}")
+        module = importlib.util.module_from_spec(module_spec)
+        module_spec.loader.exec_module(module)
+    else:
+        module = importlib.import_module(spec)
+    factory = getattr(module, "make_policy", None)
+    if factory is None:
+        raise ValueError(f"{spec} defines no make_policy(observation_space, action_space)")
+    return factory(interface.observation_space(), interface.action_space())
+
+
+def _serve(spec: str, conn: Connection) -> None:
+    """Run in the policy process: load the submission, then answer observations with actions."""
+    try:
+        policy = _load_policy(spec)
+    except BaseException as err:  # report anything, including SystemExit from a submission
+        conn.send(("error", f"loading failed: {type(err).__name__}: {err}"))
+        return
+    conn.send(("ready", None))
+    state: Any = None
+    while True:
+        try:
+            message = conn.recv()
+        except EOFError:
+            return
+        if message[0] == "stop":
+            return
+        _, obs, episode_start = message
+        try:
+            if episode_start:
+                state = None
+            action, state = policy.predict(
+                obs, state=state, episode_start=np.array([episode_start]), deterministic=True
+            )
+            conn.send(("action", np.asarray(action)))
+        except BaseException as err:
+            tb = traceback.format_exception_only(type(err), err)[-1].strip()
+            conn.send(("error", f"predict raised {tb}"))
+
+
+class PolicyProcess:
+    """A submitted policy in its own spawned process, with time limits on every call."""
+
+    def __init__(self, spec: str, load_timeout: float = 120.0, step_timeout: float = 2.0) -> None:
+        self.spec = spec
+        self.load_timeout = load_timeout
+        self.step_timeout = step_timeout
+        self._proc: Any = None
+        self._conn: Connection | None = None
+
+    def start(self) -> None:
+        """Start the process and wait until the submission has loaded."""
+        ctx = mp.get_context("spawn")  # a fresh interpreter: nothing of the evaluator is inherited
+        parent, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, args=(self.spec, child), daemon=True)
+        self._proc.start()
+        child.close()
+        self._conn = parent
+        kind, payload = self._receive(self.load_timeout, "loading")
+        if kind != "ready":
+            self.close()
+            raise PolicyFailure(str(payload))
+
+    def _receive(self, timeout: float, what: str) -> tuple[str, Any]:
+        assert self._conn is not None
+        if not self._conn.poll(timeout):
+            self.close()
+            raise PolicyFailure(f"timeout: {what} took longer than {timeout:g} s")
+        try:
+            message: tuple[str, Any] = self._conn.recv()
+        except (EOFError, OSError):
+            code = self._proc.exitcode if self._proc is not None else None
+            self.close()
+            raise PolicyFailure(f"the policy process died (exit code {code})") from None
+        return message
+
+    def act(self, obs: np.ndarray, episode_start: bool) -> np.ndarray:
+        """Return the policy's action for ``obs``, validated: shape (4,), finite."""
+        if self._proc is None or not self._proc.is_alive():
+            self.start()
+        assert self._conn is not None
+        try:
+            self._conn.send(("act", obs, bool(episode_start)))
+        except (BrokenPipeError, OSError):
+            self.close()
+            raise PolicyFailure("the policy process died") from None
+        kind, payload = self._receive(self.step_timeout, "one predict() call")
+        if kind != "action":
+            raise PolicyFailure(str(payload))
+        try:
+            action = np.asarray(payload, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise PolicyFailure(f"returned a non-numeric action {payload!r}") from None
+        if action.shape != (4,):
+            raise PolicyFailure(f"returned an action of shape {action.shape}, expected (4,)")
+        if not np.all(np.isfinite(action)):
+            raise PolicyFailure(f"returned a non-finite action {action.tolist()}")
+        return action
+
+    def close(self) -> None:
+        """Stop the process (kill it if it does not stop at once)."""
+        if self._conn is not None:
+            with contextlib.suppress(BrokenPipeError, OSError):
+                self._conn.send(("stop",))
+            self._conn.close()
+            self._conn = None
+        if self._proc is not None:
+            self._proc.join(timeout=1.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join()
+            self._proc = None
