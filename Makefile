@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml
 	# torch first and pinned: the CPU build on this machine's disk; anything
 	# looser downloads a multi-GB CUDA build.
 	$(BIN)/python -m pip install torch==2.13.0
-	$(BIN)/python -m pip install -e '.[rl,viz,dev]'
+	$(BIN)/python -m pip install -e '.[rl,viz,dev,cluster]'
 	touch $@
 
 run: $(VENV)/.installed  ## the main job: the leaderboard on its default suite

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -75,7 +76,7 @@ def test_default_suite_is_valid_and_uses_only_evaluation_seeds():
     for sc in suite.scenarios.values():
         assert all(seed_purpose(s) == "evaluation" for s in sc.seeds)
     ranges = sorted(SEED_RANGES.values(), key=lambda r: r.start)
-    for a, b in zip(ranges, ranges[1:], strict=False):
+    for a, b in itertools.pairwise(ranges):
         assert a.stop <= b.start  # training, tuning and evaluation seeds never overlap
     from zoe_env.reproduce import SCENARIOS
 
@@ -289,3 +290,48 @@ def test_default_leaderboard_ranks_3d_above_2d(tmp_path):
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert "0 episodes evaluated now" in again.stdout
     assert "| 1 | kinematic_3d |" in md.read_text()
+
+
+def test_ray_cluster_runs_the_episodes(tmp_path, monkeypatch):
+    """--ray ADDRESS: a local Ray head started here, episodes run as its tasks."""
+    import secrets
+
+    import ray  # the cluster extra: make test installs it
+
+    ray_bin = str(Path(sys.executable).parent / "ray")
+    port = "6391"
+    # Ray 2.5x+ clusters require token authentication: a token of our own, never ~/.ray
+    token = tmp_path / "ray_token"
+    token.write_text(secrets.token_hex(32))
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    env = dict(os.environ)
+    subprocess.run(
+        [
+            ray_bin,
+            "start",
+            "--head",
+            f"--port={port}",
+            "--num-cpus=2",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+        ],
+        check=True,
+        capture_output=True,
+        env=env,
+        timeout=180,
+    )
+    try:
+        suite = load_suite(TINY)
+        store = Store(tmp_path / "ray.db")
+        subs = [parse_submission(BASELINE_2D)]
+        ran = evaluate(subs, suite, store, scenarios=["flat_short"], ray_address=f"127.0.0.1:{port}")
+        assert ran == 2 and not ray.is_initialized()
+        rows = store.rows(suite.version)
+        local = Store(tmp_path / "local.db")
+        evaluate(subs, suite, local, scenarios=["flat_short"], workers=1)
+        # the same numbers as the local pool, bit for bit
+        key = [(r["seed"], r["final_heading_error_deg"]) for r in rows]
+        assert key == [(r["seed"], r["final_heading_error_deg"]) for r in local.rows(suite.version)]
+    finally:
+        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, env=env, timeout=120)

@@ -176,6 +176,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--suite", default="heading-v0", help="suite name or .toml path (default heading-v0)")
     p.add_argument("--db", help="SQLite store (default ~/.cache/zoe_env/leaderboard.db)")
     p.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    p.add_argument("--ray", metavar="ADDRESS", help="run the episodes as tasks on this Ray cluster")
     p.add_argument("--markdown", metavar="PATH", help="write the report as Markdown")
     p.add_argument("--json", metavar="PATH", help="write the report as JSON")
     p.add_argument("--plots", metavar="DIR", help="write bar charts and heading traces as PNGs")
@@ -214,7 +215,7 @@ def _score(
     store = Store(args.db or DEFAULT_DB)
     limits = Limits(step=args.step_timeout, episode=args.episode_timeout)
     try:
-        ran = evaluate(subs, suite, store, scenarios, seeds, args.workers, limits, progress_bar())
+        ran = evaluate(subs, suite, store, scenarios, seeds, args.workers, limits, progress_bar(), args.ray)
     except ValueError as err:
         raise SystemExit(f"zoe: {err}") from None
     rows = store.rows(suite.version, {s.name: s.code_hash for s in subs})

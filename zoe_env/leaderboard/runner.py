@@ -150,11 +150,13 @@ def evaluate(
     workers: int | None = None,
     limits: Limits | None = None,
     progress: Callable[[int, int, EpisodeRow], None] | None = None,
+    ray_address: str | None = None,
 ) -> int:
     """Evaluate every submission on the suite's episodes that the store lacks; return how many ran.
 
     ``scenarios`` restricts the scenario names; ``seeds`` overrides a scenario's seed list
-    (``zoe evaluate``). ``workers`` defaults to all cores.
+    (``zoe evaluate``). ``workers`` defaults to all cores. ``ray_address`` runs the episodes as
+    tasks on a Ray cluster instead (``pip install 'zoe-env[cluster]'``).
     """
     limits = limits or Limits()
     names = list(scenarios) if scenarios is not None else list(suite.scenarios)
@@ -177,18 +179,52 @@ def evaluate(
     finished = 0
     if not tasks:
         return 0
+
+    def record(row: EpisodeRow) -> None:
+        nonlocal finished
+        store.add(EpisodeRow(**{**row.__dict__, "suite_version": suite.version}))
+        finished += 1
+        if progress is not None:
+            progress(finished, len(tasks), row)
+
+    if ray_address is not None:
+        _evaluate_on_ray(tasks, limits, ray_address, record)
+        return finished
     with ProcessPoolExecutor(max_workers=n, initializer=_worker_init, initargs=(limits,)) as pool:
         pending: set[Future[EpisodeRow]] = {pool.submit(_run, t) for t in tasks}
         while pending:
             done_now, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done_now:
-                row = fut.result()
-                row = EpisodeRow(**{**row.__dict__, "suite_version": suite.version})
-                store.add(row)
-                finished += 1
-                if progress is not None:
-                    progress(finished, len(tasks), row)
+                record(fut.result())
     return finished
+
+
+def _ray_episode(task: Task, limits: Limits) -> EpisodeRow:
+    """Run one episode inside a Ray worker (policy processes are reused across its tasks)."""
+    _worker_init(limits)
+    return run_episode(task, limits)
+
+
+def _evaluate_on_ray(
+    tasks: Sequence[Task], limits: Limits, address: str, record: Callable[[EpisodeRow], None]
+) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("--ray needs Ray: pip install 'zoe-env[cluster]'") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(_ray_episode)
+        pending = [remote.remote(t, limits) for t in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                record(ray.get(ref))  # stored as each one finishes, like the local pool
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def _expected_length(sc: Scenario) -> float:
