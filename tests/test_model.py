@@ -119,3 +119,32 @@ def test_wheel_rates_and_height_change_come_from_the_last_step(rough_sim):
     st = sim.read_state()
     assert st.dh_robot == pytest.approx(sim.position()[2] - z0, abs=1e-12)
     assert all(0.0 < w < 1.2 for w in st.wheel_rates)
+
+
+def test_truth_matches_mujoco_and_eq12(rough_sim):
+    """The vectorised truth: contact forces as mj_contactForce gives them, slip as eq. (12)."""
+    from zoe_env.kinematics import wheel_slip
+
+    sim = rough_sim
+    sim.reset(sim.terrain_config.start_x + 3.0, 0.0)
+    for _ in range(10):
+        sim.step(np.full(4, 1.5))
+        st = sim.read_state()
+    truth = sim.truth(st)
+    m, d = sim.model, sim.data
+    expected = np.zeros(4)
+    f6 = np.empty(6)
+    for k in range(d.ncon):
+        for i, name in enumerate(assets.WHEEL_GEOMS):
+            if _id(m, mujoco.mjtObj.mjOBJ_GEOM, name) in d.contact[k].geom:
+                mujoco.mj_contactForce(m, d, k, f6)
+                expected[i] += f6[0]
+    np.testing.assert_allclose(truth.contact_normal_force, expected, rtol=1e-9, atol=1e-9)
+    assert truth.contact_normal_force.sum() == pytest.approx(ZOE.mass * 9.81, rel=0.3)
+    assert np.all(truth.slip_valid)
+    for i in range(4):
+        frame = d.xmat[_id(m, mujoco.mjtObj.mjOBJ_BODY, assets.AXLE_BODIES[i // 2])].reshape(3, 3)
+        v = sim._centre_velocity[i]
+        plane = v - (v @ frame[:, 1]) * frame[:, 1]
+        speed = np.copysign(np.linalg.norm(plane), v @ frame[:, 0])
+        assert truth.wheel_slip[i] == pytest.approx(wheel_slip(speed, st.wheel_rates[i]), abs=1e-9)

@@ -126,6 +126,18 @@ def _write_video(path: str, frames: Sequence[object], fps: float) -> None:
         imageio.mimsave(path, list(frames), fps=fps, macro_block_size=1)
 
 
+def _bench(argv: list[str]) -> int:
+    """Run benchmarks/runner.py of the source checkout in the current directory."""
+    from pathlib import Path
+
+    if not (Path.cwd() / "benchmarks" / "runner.py").is_file():
+        raise SystemExit("zoe bench: run it from a zoe_env source checkout (benchmarks/ is not installed)")
+    sys.path.insert(0, str(Path.cwd()))
+    from benchmarks.runner import main as bench_main
+
+    return int(bench_main(argv))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``zoe`` command."""
     parser = argparse.ArgumentParser(prog="zoe", description="zoe_env: the Zoë passive-steering benchmark")
@@ -169,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", required=True, metavar="A-B", help="seed range, inclusive (or one seed)")
     _add_common(ev)
     ev.set_defaults(func=_evaluate)
+
+    bench = sub.add_parser("bench", help="speed benchmarks (run from a source checkout)", add_help=False)
+    bench.set_defaults(func=None)
     return parser
 
 
@@ -262,6 +277,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering on headless machines
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["bench"]:
+        return _bench(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from zoe_env import assets
 from zoe_env.geometry import ZOE, RoverGeometry
 from zoe_env.interface import RoverState
-from zoe_env.kinematics import body_angles_from_matrix, wheel_slip
+from zoe_env.kinematics import body_angles_from_matrix
 from zoe_env.terrain import Heightfield, TerrainConfig
 
 __all__ = ["C_PAPER_FROM_MUJOCO", "PhysicsError", "RoverTruth", "ZoeSim"]
@@ -121,6 +121,10 @@ class ZoeSim:
         self.nominal_inertia = m.body_inertia.copy()
         self.ride_height = geometry.axle_drop + geometry.wheel_radius
         self._warnings = np.zeros(len(self.data.warning), dtype=np.int64)
+        self._wheel_body_index = np.array(self._wheel_bodies)
+        self._axle_of_wheel = np.array([self._axles[i // 2] for i in range(4)])
+        self._wheel_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
+        self._wheel_of_geom[self._wheel_geoms] = np.arange(4)
         self._prev_angles = np.zeros(4)
         self._prev_z = 0.0
         self.control_dt = m.opt.timestep * self.frame_skip
@@ -207,10 +211,10 @@ class ZoeSim:
         self._centre_velocity = np.zeros((4, 3))
 
     def _wheel_centres(self) -> FloatArray:
-        return np.array([self.data.xpos[b] for b in self._wheel_bodies])
+        return np.asarray(self.data.xpos[self._wheel_body_index].copy())
 
     def _check_warnings(self) -> None:
-        numbers = np.array([w.number for w in self.data.warning], dtype=np.int64)
+        numbers = np.asarray(self.data.warning.number, dtype=np.int64)
         new = np.nonzero(numbers > self._warnings)[0]
         self._warnings = numbers
         if new.size:
@@ -275,43 +279,49 @@ class ZoeSim:
 
     def truth(self, state: RoverState) -> RoverTruth:
         """Return privileged truth for ``info``: pose, terrain under the wheels, slip, contacts."""
-        m, d = self.model, self.data
-        centres = np.array([d.xpos[b] for b in self._wheel_bodies])
+        d = self.data
+        centres = d.xpos[self._wheel_body_index].copy()
         hf = self.heightfield
-        under = np.array(
+        half_x, half_y = 0.5 * self.terrain_config.length, 0.5 * self.terrain_config.width
+        under = np.array(  # scalar lookups: faster than numpy on four points
             [
-                hf.height_at(float(c[0]), float(c[1])) if hf is not None and self._on_map(c) else 0.0
-                for c in centres
+                hf.height_at(x, y) if hf is not None and abs(x) <= half_x and abs(y) <= half_y else 0.0
+                for x, y in centres[:, :2].tolist()
             ]
         )
-        slip = np.zeros(4)
-        valid = np.zeros(4, dtype=bool)
-        for i in range(4):
-            frame = d.xmat[self._axles[i // 2]].reshape(3, 3)
-            spin_axis, forward = frame[:, 1], frame[:, 0]
-            v = self._centre_velocity[i]
-            # speed in the wheel's plane (normal to its spin axis): climbing and descending
-            # count in full; the sign says whether the centre moves forward or back
-            in_plane = v - (v @ spin_axis) * spin_axis
-            v_centre = math.copysign(float(np.linalg.norm(in_plane)), float(v @ forward))
-            omega = state.wheel_rates[i]
-            if abs(omega * self.geometry.wheel_radius) >= _SLIP_MIN_RIM_SPEED:
-                slip[i] = wheel_slip(v_centre, omega, self.geometry)
-                valid[i] = True
+        # speed of each wheel centre in its wheel's plane (normal to the spin axis, the axle's
+        # y axis): climbing and descending count in full; the sign follows the axle's x axis
+        frames = d.xmat[self._axle_of_wheel].reshape(4, 3, 3)
+        spin, forward = frames[:, :, 1], frames[:, :, 0]
+        v = self._centre_velocity
+        in_plane = v - np.sum(v * spin, axis=1, keepdims=True) * spin
+        v_centre = np.copysign(np.linalg.norm(in_plane, axis=1), np.sum(v * forward, axis=1))
+        rim = np.asarray(state.wheel_rates) * self.geometry.wheel_radius
+        valid = np.abs(rim) >= _SLIP_MIN_RIM_SPEED
+        slip = np.where(valid, (1.0 - v_centre / np.where(valid, rim, 1.0)) * 100.0, 0.0)  # eq. (12)
+        # normal contact force per wheel: with a pyramidal cone the normal force is the sum of
+        # the pyramid's edge forces (MuJoCo's parameterisation), 2 (condim - 1) of them
         force = np.zeros(4)
         body_contact = False
-        f6 = np.empty(6)
-        for k in range(d.ncon):
-            con = d.contact[k]
-            pair = (con.geom[0], con.geom[1])
-            if self._chassis_geom in pair:
-                body_contact = True
-            for i, g in enumerate(self._wheel_geoms):
-                if g in pair:
-                    mujoco.mj_contactForce(m, d, k, f6)
-                    force[i] += f6[0]
-        wheel_dofs = self._wheel_dofs
-        power = float(np.sum(np.abs(d.actuator_force * d.qvel[wheel_dofs])))
+        n = d.ncon
+        if n:
+            con = d.contact
+            geoms = con.geom[:n]
+            body_contact = bool(np.any(geoms == self._chassis_geom))
+            addr, dims = con.efc_address[:n], con.dim[:n]
+            if np.all(dims == 3) and np.all(addr >= 0):  # the scene's condim: 4 edges each
+                normal = d.efc_force[addr[:, None] + np.arange(4)].sum(axis=1)
+            else:
+                normal = np.array(
+                    [
+                        d.efc_force[a : a + 2 * (k - 1)].sum() if a >= 0 else 0.0
+                        for a, k in zip(addr, dims, strict=True)
+                    ]
+                )
+            wheel = self._wheel_of_geom[geoms].max(axis=1)  # -1 where no wheel touches
+            mask = wheel >= 0
+            force = np.bincount(wheel[mask], weights=normal[mask], minlength=4)
+        power = float(np.sum(np.abs(d.actuator_force * d.qvel[self._wheel_dofs])))
         return RoverTruth(
             wheel_power=power,
             position=self.position(),
@@ -330,4 +340,8 @@ class ZoeSim:
 
     def on_map(self, margin: float = 0.5) -> bool:
         """Return whether every wheel centre is at least ``margin`` (m) inside the map."""
-        return all(self._on_map(self.data.xpos[b], margin) for b in self._wheel_bodies)
+        cfg = self.terrain_config
+        xy = np.abs(self.data.xpos[self._wheel_body_index, :2])
+        return bool(
+            np.all(xy[:, 0] <= 0.5 * cfg.length - margin) and np.all(xy[:, 1] <= 0.5 * cfg.width - margin)
+        )

@@ -45,17 +45,33 @@ class Submission:
     code_hash: str
 
 
+# The code an episode's numbers depend on: the simulation, the task, the baselines' controllers
+# and the metrics. Editing anything else (reports, the CLI, the hardware link) keeps results.
+_RESULT_MODULES = (
+    "geometry.py",
+    "kinematics.py",
+    "terrain.py",
+    "interface.py",
+    "sim.py",
+    "task.py",
+    "env.py",
+    "controllers.py",
+    "assets.py",
+    "leaderboard/runner.py",
+)
+
+
 def package_hash() -> str:
-    """Return a hash of zoe_env's own code and model: results depend on them too."""
+    """Return a hash of the zoe_env code and model that decide the results."""
     h = hashlib.sha256()
-    files = sorted(_PACKAGE_ROOT.rglob("*.py"))
-    assets = _PACKAGE_ROOT.parent / "assets" / "zoe"
-    files += (
-        sorted(assets.glob("*.xml")) if assets.is_dir() else sorted((_PACKAGE_ROOT / "assets").rglob("*.xml"))
-    )
-    for path in files:
-        h.update(path.relative_to(path.parents[1]).as_posix().encode())
-        h.update(path.read_bytes())
+    for name in _RESULT_MODULES:
+        h.update(name.encode())
+        h.update((_PACKAGE_ROOT / name).read_bytes())
+    from zoe_env import assets
+
+    for xml in sorted(assets.model_dir().glob("*.xml")):
+        h.update(xml.name.encode())
+        h.update(xml.read_bytes())
     return h.hexdigest()
 
 

@@ -1,0 +1,26 @@
+"""Smoke test of the benchmark runner (its numbers are not asserted: machines are noisy)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_benchmark_runner_quick(tmp_path):
+    out = tmp_path / "bench.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "benchmarks", "--quick", "--json", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    res = json.loads(out.read_text())
+    assert set(res["raw_and_env_per_preset"]) >= {"rough", "flat", "ramp_left"}
+    assert res["ant_v5"]["raw_mj_step_per_s"] > 0 and res["algorithm1_us"] > 0
+    assert {f["name"] for f in res["floors"]} and "floors:" in done.stdout

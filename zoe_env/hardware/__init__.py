@@ -1,0 +1,1 @@
+"""The hardware link: wire protocol, safety, the rover-side emulator and ``ZoeHardwareEnv``."""

@@ -1,0 +1,235 @@
+"""A rover emulator: the MuJoCo sim behind the wire protocol, with the rover's own safety.
+
+``zoe emulate --port PORT`` binds to loopback by default. In *lockstep* mode the simulation
+advances one control step per command received (fast and deterministic, for tests); faults
+then act in simulated time: ``delay_ms`` delays each command's effect, ``loss`` drops
+datagrams, and the watchdog counts simulated seconds. In *realtime* mode the simulation runs
+at its control rate against the wall clock and sends a state every period.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import random
+import socket
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from zoe_env.geometry import ZOE
+from zoe_env.hardware.protocol import Command, Message, MsgType, PacketFilter, State, encode
+from zoe_env.hardware.safety import CommandLimiter, Watchdog
+
+__all__ = ["Faults", "RoverEmulator"]
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Link faults the emulator injects (probabilities per datagram)."""
+
+    delay_ms: float = 0.0
+    loss: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    corrupt: float = 0.0
+    seed: int = 0
+
+
+class RoverEmulator:
+    """The rover end of the link, simulated: watchdog, limits, sensors out, commands in."""
+
+    def __init__(
+        self,
+        env_kwargs: dict[str, Any] | None = None,
+        env_id: str = "ZoeRamp-v0",
+        host: str = "127.0.0.1",
+        port: int = 0,
+        key: bytes | None = None,
+        lockstep: bool = True,
+        faults: Faults | None = None,
+        watchdog_timeout: float | None = None,
+    ) -> None:
+        import gymnasium as gym
+
+        import zoe_env  # noqa: F401  (registers the ids)
+
+        # the host decides when an episode ends; the emulated rover just keeps driving
+        kwargs = {"episode_length": 1e6, "max_time": 1e6, **(env_kwargs or {})}
+        self.env = gym.make(env_id, **kwargs).unwrapped
+        self.dt = float(self.env.dt)
+        self.key = key
+        self.lockstep = lockstep
+        self.faults = faults or Faults()
+        self._rng = random.Random(self.faults.seed)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.address = self.sock.getsockname()
+        self.filter = PacketFilter(key)
+        self.watchdog = Watchdog(watchdog_timeout or 0.25)
+        self.limiter = CommandLimiter()
+        self.armed = False
+        self.sim_time = 0.0
+        self._peer: tuple[str, int] | None = None
+        self._seq = 0
+        self._counter = 0
+        self._pending: collections.deque[tuple[float, Command]] = collections.deque()
+        self._held: bytes | None = None  # a datagram held back to reorder
+        self._command = (0.0, 0.0, 0.0, 0.0)
+        self.applied: list[tuple[float, float, float, float]] = []  # every wheel command applied
+        self._obs: Any = None
+        self._info: dict[str, Any] = {}
+        self.episodes = 0
+        self._running = False
+
+    # -- the link ----------------------------------------------------------------
+
+    def _send_state(self) -> None:
+        if self._peer is None or self._obs is None:
+            return
+        from zoe_env.interface import read_observation
+
+        f = read_observation(self._obs)
+        pos = self._info.get("position", np.zeros(3))
+        state = State(
+            f["roll"],
+            f["pitch"],
+            f["yaw"],
+            tuple(f["body_rates"].tolist()),
+            float(f["steer"][0]),
+            float(f["steer"][1]),
+            f["axle_roll"],
+            tuple(f["wheel_rates"].tolist()),
+            f["dh_robot"],
+            float(pos[0]),
+            float(pos[1]),
+            self.armed,
+            self.watchdog.tripped,
+        )
+        self._seq += 1
+        self._counter += 1
+        data = encode(
+            MsgType.STATE, self._seq, time.monotonic(), state, self.key, self._counter if self.key else None
+        )
+        self._transmit(data)
+
+    def _transmit(self, data: bytes) -> None:
+        f = self.faults
+        if self._rng.random() < f.loss:
+            return
+        if self._rng.random() < f.corrupt:
+            i = self._rng.randrange(len(data))
+            data = data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1 :]
+        copies = 2 if self._rng.random() < f.duplicate else 1
+        if self._held is None and self._rng.random() < f.reorder:
+            self._held = data  # sent after the next one
+            return
+        assert self._peer is not None
+        for _ in range(copies):
+            self.sock.sendto(data, self._peer)
+        if self._held is not None:
+            self.sock.sendto(self._held, self._peer)
+            self._held = None
+
+    # -- the rover -----------------------------------------------------------------
+
+    def _apply(self, cmd: Command, arrived: float) -> None:
+        if cmd.arm and not self.armed:
+            self.armed = True
+            self.limiter.reset()
+        if not cmd.arm:
+            self.armed = False
+        self.watchdog.feed(arrived)
+        delay = self.faults.delay_ms / 1000.0 if self.lockstep else 0.0
+        self._pending.append((arrived + delay, cmd))
+
+    def _advance(self) -> None:
+        """Apply the command due now (watchdog and limits first) and step the sim one period."""
+        while self._pending and self._pending[0][0] <= self.sim_time + 1e-9:
+            self._command = self._pending.popleft()[1].wheel_rates
+        moving = self.armed and self.watchdog.check(self.sim_time)
+        target = self._command if moving else (0.0, 0.0, 0.0, 0.0)
+        rates = self.limiter(target, self.dt)
+        if not moving:
+            rates = (0.0, 0.0, 0.0, 0.0)  # the watchdog stops the wheels at once
+            self.limiter.reset()
+        self.applied.append(rates)
+        action = np.asarray(rates) / ZOE.wheel_rate_limit
+        self._obs, _, terminated, truncated, self._info = self.env.step(action.astype(np.float32))
+        self.sim_time += self.dt
+        if terminated or truncated:
+            self._obs, self._info = self.env.reset(seed=self.episodes)
+            self.armed = False
+
+    def _reset(self, seed: int) -> None:
+        self._obs, self._info = self.env.reset(seed=seed)
+        self.episodes += 1
+        self.armed = False
+        self.limiter.reset()
+        self._pending.clear()
+        self._command = (0.0, 0.0, 0.0, 0.0)
+        self.watchdog = Watchdog(self.watchdog.timeout)
+
+    def handle(self, data: bytes, addr: tuple[str, int], now: float) -> Message | None:
+        """Process one datagram received at ``now`` (simulated time in lockstep mode)."""
+        if self.lockstep and self._rng.random() < self.faults.loss:
+            return None  # lost on the way in
+        # staleness is judged on the wall clock (the sender's stamps are wall-clock times)
+        msg = self.filter.accept(data, time.monotonic())
+        if msg is None:
+            return None
+        self._peer = addr
+        if msg.type == MsgType.RESET:
+            assert isinstance(msg.body, int)
+            self._reset(msg.body)
+            self._send_state()
+        elif msg.type == MsgType.STOP:
+            self.armed = False
+            self._pending.clear()
+            self._command = (0.0, 0.0, 0.0, 0.0)
+            if self.lockstep:
+                self._send_state()
+        elif msg.type == MsgType.COMMAND:
+            assert isinstance(msg.body, Command)
+            self._apply(msg.body, now)
+            if self.lockstep:
+                self._advance()
+                self._send_state()
+        return msg
+
+    def serve(self, duration: float = math.inf) -> None:
+        """Serve until ``duration`` seconds of wall time have passed (Ctrl-C stops it too)."""
+        start = time.monotonic()
+        next_tick = start
+        self.sock.settimeout(0.01 if not self.lockstep else 0.2)
+        self._running = True
+        try:
+            while self._running and time.monotonic() - start < duration:
+                try:
+                    data, addr = self.sock.recvfrom(2048)
+                    now = self.sim_time if self.lockstep else time.monotonic()
+                    self.handle(data, addr, now)
+                except TimeoutError:
+                    pass
+                except OSError:  # the socket was closed: the rover went silent
+                    break
+                if not self.lockstep and time.monotonic() >= next_tick and self._obs is not None:
+                    self.sim_time = time.monotonic()
+                    self._advance()
+                    self._send_state()
+                    next_tick += self.dt
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.close()
+
+    def shutdown(self) -> None:
+        """Stop serving (from another thread) and close the socket."""
+        self._running = False
+        self.close()
+
+    def close(self) -> None:
+        """Close the socket."""
+        self.sock.close()
