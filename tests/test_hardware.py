@@ -299,3 +299,60 @@ def test_delay_and_loss_still_finish():
     final, info = _drive(emu)
     emu.shutdown()
     assert info["progress"] >= 9.0 and abs(final) < 2.4 * 0.5  # finishes, still far better than 2-D
+
+
+def test_zoe_emulate_cli_mcap_log_and_replay(tmp_path):
+    """`zoe emulate` in a subprocess, a logged session against it, then `zoe replay`."""
+    key_file = tmp_path / "key"
+    key_file.write_bytes(KEY)
+    port = 47911
+    emu = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "zoe_env.cli",
+            "emulate",
+            "--env",
+            "ZoeFlat-v0",
+            "--port",
+            str(port),
+            "--key-file",
+            str(key_file),
+            "--duration",
+            "60",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert emu.stdout is not None
+        assert "udp://127.0.0.1:47911 (lockstep)" in emu.stdout.readline()
+        log = tmp_path / "session.mcap"
+        env = ZoeHardwareEnv(
+            f"udp://127.0.0.1:{port}",
+            key=KEY,
+            link_timeout=5.0,
+            speed=0.5,
+            episode_length=1.0,
+            log_path=str(log),
+        )
+        env.reset(seed=0)
+        done = False
+        while not done:
+            _, _, terminated, truncated, _ = env.step(np.full(4, 0.4, dtype=np.float32))
+            done = terminated or truncated
+        env.close()
+    finally:
+        emu.terminate()
+        emu.wait(timeout=30)
+    from zoe_env.hardware.mcap_log import read_log
+
+    messages = read_log(log)
+    assert len(messages["/zoe/step"]) >= 20 and messages["/zoe/command"][-1]["wheel_rates"] == [0.0] * 4
+    out = subprocess.run(
+        [sys.executable, "-m", "zoe_env.cli", "replay", str(log), "--plot", str(tmp_path / "h.png")],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "final heading error" in out and (tmp_path / "h.png").exists()

@@ -182,9 +182,62 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(ev)
     ev.set_defaults(func=_evaluate)
 
+    emu = sub.add_parser("emulate", help="a rover emulator: the MuJoCo sim behind the UDP protocol")
+    emu.add_argument("--port", type=int, default=47800, help="UDP port (default 47800)")
+    emu.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    emu.add_argument("--env", default="ZoeRamp-v0", help="env id of the emulated scenario")
+    emu.add_argument("--kw", action="append", default=[], metavar="KEY=VALUE", help="env kwarg, repeatable")
+    emu.add_argument("--realtime", action="store_true", help="run at the control rate (default: lockstep)")
+    emu.add_argument("--key-file", help="file holding the shared HMAC key (enables authentication)")
+    emu.add_argument("--duration", type=float, default=float("inf"), help="seconds to serve")
+    for name, text in (
+        ("--delay-ms", "delay of each command, ms"),
+        ("--loss", "datagram loss probability"),
+        ("--duplicate", "duplication probability"),
+        ("--reorder", "reordering probability"),
+        ("--corrupt", "corruption probability"),
+    ):
+        emu.add_argument(name, type=float, default=0.0, help=text)
+    emu.set_defaults(func=_emulate)
+
+    rp = sub.add_parser("replay", help="summarise an MCAP log of a hardware session")
+    rp.add_argument("file")
+    rp.add_argument("--plot", metavar="PNG", help="write heading error against time")
+    rp.set_defaults(
+        func=lambda a: (
+            print(__import__("zoe_env.hardware.mcap_log", fromlist=["x"]).summarise(a.file, a.plot)) or 0
+        )
+    )
+
     bench = sub.add_parser("bench", help="speed benchmarks (run from a source checkout)", add_help=False)
     bench.set_defaults(func=None)
     return parser
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    """Serve the emulated rover until --duration passes or Ctrl-C."""
+    from pathlib import Path
+
+    from zoe_env.hardware.emulator import Faults, RoverEmulator
+
+    key = Path(args.key_file).read_bytes().strip() if args.key_file else None
+    faults = Faults(args.delay_ms, args.loss, args.duplicate, args.reorder, args.corrupt)
+    emu = RoverEmulator(
+        _parse_kwargs(args.kw), args.env, args.host, args.port, key, not args.realtime, faults
+    )
+    mode = "realtime" if args.realtime else "lockstep"
+    print(f"zoe emulate: {args.env} on udp://{emu.address[0]}:{emu.address[1]} ({mode})", flush=True)
+    emu.serve(args.duration)
+    print(f"link counters: {dict(emu.filter.counts)}; watchdog trips: {emu.watchdog.trips}")
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    """Print the summary of an MCAP log (and plot its heading error)."""
+    from zoe_env.hardware.mcap_log import summarise
+
+    print(summarise(args.file, args.plot))
+    return 0
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from zoe_env import interface
 from zoe_env.geometry import ZOE
+from zoe_env.hardware.mcap_log import EpisodeLog
 from zoe_env.hardware.protocol import Command, MsgType, PacketFilter, State, encode
 from zoe_env.hardware.safety import CommandLimiter
 from zoe_env.task import ArcPath, RewardWeights, reward_terms
@@ -57,6 +58,7 @@ class ZoeHardwareEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     | `control_hz` | `20.0` | control rate |
     | `speed`, `turn_radius`, `episode_length` | `0.15`, `inf`, `9.0` | the commanded path |
     | `link_timeout` | `0.5` | seconds without state before the link counts as lost |
+    | `log_path` | `None` | write the session to this MCAP file (states, commands, link counters) |
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012
@@ -72,6 +74,7 @@ class ZoeHardwareEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         link_timeout: float = 0.5,
         reward_weights: RewardWeights | None = None,
         send_hook: Callable[[bytes], None] | None = None,
+        log_path: str | None = None,
     ) -> None:
         super().__init__()
         self.remote = parse_address(address)
@@ -100,6 +103,7 @@ class ZoeHardwareEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._progress = 0.0
         self._last_action = np.zeros(4)
         self._prev_handlers: dict[int, Any] = {}
+        self._log = EpisodeLog(log_path) if log_path else None
         self._install_handlers()
         atexit.register(self.close)
 
@@ -113,6 +117,8 @@ class ZoeHardwareEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         )
         if msg_type == MsgType.COMMAND:
             self.sent_commands.append((body.wheel_rates, body.arm))
+            if self._log is not None:
+                self._log.write("/zoe/command", {"wheel_rates": list(body.wheel_rates), "arm": body.arm})
         if self._send_hook is not None:
             self._send_hook(data)
         self.sock.sendto(data, self.remote)
@@ -138,6 +144,8 @@ class ZoeHardwareEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
                 continue
             msg = self.filter.accept(data, time.monotonic())
             if msg is not None and msg.type == MsgType.STATE and isinstance(msg.body, State):
+                if self._log is not None:
+                    self._log.state(msg.body)
                 return msg.body
 
     def stop(self) -> None:
@@ -244,6 +252,16 @@ class ZoeHardwareEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             self.reward_weights, delta, errors.heading_error, errors.cross_track, change, fell
         )
         truncated = errors.progress >= self.episode_length
+        if self._log is not None:
+            self._log.write(
+                "/zoe/step",
+                {
+                    "progress": errors.progress,
+                    "heading_error": errors.heading_error,
+                    "cross_track_error": errors.cross_track,
+                    "link": dict(self.filter.counts),
+                },
+            )
         if fell or truncated:
             self.stop()
         info = {
@@ -266,6 +284,8 @@ class ZoeHardwareEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         finally:
             self._closed = True
             self.sock.close()
+            if self._log is not None:
+                self._log.close()
             for sig, handler in self._prev_handlers.items():
                 with contextlib.suppress(ValueError, TypeError):
                     signal.signal(sig, handler)
