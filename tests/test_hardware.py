@@ -356,3 +356,23 @@ def test_zoe_emulate_cli_mcap_log_and_replay(tmp_path):
         check=True,
     ).stdout
     assert "final heading error" in out and (tmp_path / "h.png").exists()
+
+
+def test_realtime_emulator_runs_on_the_wall_clock_and_trips_its_watchdog():
+    emu = RoverEmulator(env_id="ZoeFlat-v0", lockstep=False)
+    threading.Thread(target=emu.serve, kwargs={"duration": 60}, daemon=True).start()
+    try:
+        env = ZoeHardwareEnv(f"udp://127.0.0.1:{emu.address[1]}", link_timeout=2.0, speed=0.5)
+        env.reset(seed=0)
+        start = time.monotonic()
+        for _ in range(20):
+            _, _, _, _, info = env.step(np.full(4, 0.4, dtype=np.float32))
+        elapsed = time.monotonic() - start
+        assert 0.6 < elapsed < 3.0  # paced by the rover's 20 Hz, not by the host
+        assert not info["watchdog_tripped"] and info["progress"] > 0.1
+        time.sleep(0.6)  # the host goes quiet for more than the 250 ms timeout
+        assert emu.watchdog.tripped and emu.watchdog.trips >= 1
+        assert emu.applied[-1] == (0.0, 0.0, 0.0, 0.0)
+        env.close()
+    finally:
+        emu.shutdown()

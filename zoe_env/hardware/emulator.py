@@ -215,10 +215,18 @@ class RoverEmulator:
                     pass
                 except OSError:  # the socket was closed: the rover went silent
                     break
-                if not self.lockstep and time.monotonic() >= next_tick and self._obs is not None:
+                if (
+                    self._running
+                    and not self.lockstep
+                    and time.monotonic() >= next_tick
+                    and self._obs is not None
+                ):
                     self.sim_time = time.monotonic()
                     self._advance()
-                    self._send_state()
+                    try:
+                        self._send_state()
+                    except OSError:  # closed meanwhile by shutdown()
+                        break
                     next_tick += self.dt
         except KeyboardInterrupt:
             pass
