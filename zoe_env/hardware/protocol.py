@@ -181,7 +181,7 @@ def encode(
             raise ProtocolError("non_finite", "a command with NaN or inf is never sent")
         payload = body.pack()
     elif msg_type == MsgType.RESET:
-        payload = _RESET.pack(int(body or 0))
+        payload = _RESET.pack(body if isinstance(body, int) else 0)
     else:
         payload = b""
     flags = FLAG_AUTH if key is not None else 0
