@@ -312,8 +312,8 @@ def test_zoe_emulate_cli_mcap_log_and_replay(tmp_path):
             "-m",
             "zoe_env.cli",
             "emulate",
-            "--env",
-            "ZoeFlat-v0",
+            "--scenario",
+            "cross_slope",
             "--port",
             str(port),
             "--key-file",
@@ -326,7 +326,7 @@ def test_zoe_emulate_cli_mcap_log_and_replay(tmp_path):
     )
     try:
         assert emu.stdout is not None
-        assert "udp://127.0.0.1:47911 (lockstep)" in emu.stdout.readline()
+        assert "ZoeCrossSlope-v0 on udp://127.0.0.1:47911 (lockstep)" in emu.stdout.readline()
         log = tmp_path / "session.mcap"
         env = ZoeHardwareEnv(
             f"udp://127.0.0.1:{port}",
@@ -376,3 +376,27 @@ def test_realtime_emulator_runs_on_the_wall_clock_and_trips_its_watchdog():
         env.close()
     finally:
         emu.shutdown()
+
+
+def test_injected_duplicates_reordering_and_corruption_are_filtered():
+    faults = Faults(duplicate=0.3, reorder=0.2, corrupt=0.2, seed=5)
+    emu = RoverEmulator(env_id="ZoeFlat-v0", lockstep=True, faults=faults)
+    threading.Thread(target=emu.serve, kwargs={"duration": 120}, daemon=True).start()
+    try:
+        env = ZoeHardwareEnv(
+            f"udp://127.0.0.1:{emu.address[1]}", link_timeout=2.0, speed=0.5, episode_length=2.0
+        )
+        env.reset(seed=0)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(np.full(4, 0.4, dtype=np.float32))
+            done = terminated or truncated
+        counts = info["link"]
+        env.close()
+    finally:
+        emu.shutdown()
+    assert truncated and info["progress"] >= 2.0
+    assert counts["malformed_crc"] > 0 and counts["duplicate"] + counts["out_of_order"] > 0
+    assert counts["received"] == counts["accepted"] + sum(
+        v for k, v in counts.items() if k not in ("received", "accepted")
+    )

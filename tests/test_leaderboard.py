@@ -335,3 +335,29 @@ def test_ray_cluster_runs_the_episodes(tmp_path, monkeypatch):
         assert key == [(r["seed"], r["final_heading_error_deg"]) for r in local.rows(suite.version)]
     finally:
         subprocess.run([ray_bin, "stop", "--force"], capture_output=True, env=env, timeout=120)
+
+
+def test_sb3_and_residual_submissions(tmp_path):
+    """An SB3 .zip, and a residual on a named base: a zero-scale residual scores as its base."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    import zoe_env  # noqa: F401
+
+    model_path = tmp_path / "ppo_untrained.zip"
+    PPO("MlpPolicy", gym.make("ZoeFlat-v0"), seed=0, device="cpu", n_steps=64).save(model_path)
+    suite = load_suite(TINY)
+    store = Store(tmp_path / "sb3.db")
+    specs = [f"sb3:PPO:{model_path}", f"residual:kinematic3d:PPO:{model_path}:0.0", BASELINE_3D]
+    subs = [parse_submission(s) for s in specs]
+    assert evaluate(subs, suite, store, scenarios=["flat_short"], workers=2) == 6
+    rows = store.rows(suite.version)
+    by = {}
+    for r in rows:
+        by.setdefault(r["entry"], []).append(r)
+    assert all(r["status"] == "ok" for r in rows)
+    residual = [r["final_heading_error_deg"] for r in by["residual_kinematic3d:ppo_untrained"]]
+    base = [r["final_heading_error_deg"] for r in by["kinematic_3d"]]
+    assert residual == base
+    with pytest.raises(ValueError, match="residual:BASE"):
+        parse_submission(f"residual:telepathy:PPO:{model_path}")

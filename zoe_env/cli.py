@@ -186,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     emu.add_argument("--port", type=int, default=47800, help="UDP port (default 47800)")
     emu.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     emu.add_argument("--env", default="ZoeRamp-v0", help="env id of the emulated scenario")
+    emu.add_argument("--scenario", help="a leaderboard scenario name (heading-v0): its env id and kwargs")
     emu.add_argument("--kw", action="append", default=[], metavar="KEY=VALUE", help="env kwarg, repeatable")
     emu.add_argument("--realtime", action="store_true", help="run at the control rate (default: lockstep)")
     emu.add_argument("--key-file", help="file holding the shared HMAC key (enables authentication)")
@@ -222,11 +223,20 @@ def _emulate(args: argparse.Namespace) -> int:
 
     key = Path(args.key_file).read_bytes().strip() if args.key_file else None
     faults = Faults(args.delay_ms, args.loss, args.duplicate, args.reorder, args.corrupt)
-    emu = RoverEmulator(
-        _parse_kwargs(args.kw), args.env, args.host, args.port, key, not args.realtime, faults
-    )
+    env_id, kwargs = args.env, _parse_kwargs(args.kw)
+    if args.scenario:
+        from zoe_env.leaderboard.suite import load_suite
+
+        suite = load_suite()
+        if args.scenario not in suite.scenarios:
+            raise SystemExit(
+                f"zoe emulate: no scenario {args.scenario!r}; choose from {', '.join(suite.scenarios)}"
+            )
+        sc = suite.scenarios[args.scenario]
+        env_id, kwargs = sc.env_id, {**sc.kwargs, **kwargs}
+    emu = RoverEmulator(kwargs, env_id, args.host, args.port, key, not args.realtime, faults)
     mode = "realtime" if args.realtime else "lockstep"
-    print(f"zoe emulate: {args.env} on udp://{emu.address[0]}:{emu.address[1]} ({mode})", flush=True)
+    print(f"zoe emulate: {env_id} on udp://{emu.address[0]}:{emu.address[1]} ({mode})", flush=True)
     emu.serve(args.duration)
     print(f"link counters: {dict(emu.filter.counts)}; watchdog trips: {emu.watchdog.trips}")
     return 0

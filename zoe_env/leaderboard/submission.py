@@ -5,7 +5,9 @@ A submission is one of:
 * a Python file (``path/to/entry.py``) or an importable module (``package.module``) that
   defines ``make_policy(observation_space, action_space)`` returning an object with
   stable-baselines3's ``predict(obs, state, episode_start, deterministic)``;
-* a stable-baselines3 model: ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:agents/ppo.zip``).
+* a stable-baselines3 model: ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:agents/ppo.zip``);
+* a residual model on top of a named base controller:
+  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE]`` (scale of the correction, default 0.1).
 
 The policy runs in its own spawned process and sees only observations: never the
 simulator, the seed or ``info``. :class:`PolicyProcess` enforces per-call time limits and
@@ -78,6 +80,20 @@ def package_hash() -> str:
 def parse_submission(spec: str) -> Submission:
     """Return the :class:`Submission` for ``spec``; raise ValueError naming what is wrong."""
     base = package_hash()
+    if spec.startswith("residual:"):
+        parts = spec.split(":")
+        if len(parts) not in (4, 5) or parts[1] not in _BASES:
+            raise ValueError(
+                f"a residual submission is residual:BASE:ALGO:PATH.zip[:SCALE] with BASE in "
+                f"{sorted(_BASES)}, got {spec!r}"
+            )
+        path = Path(parts[3])
+        if not path.is_file():
+            raise ValueError(f"SB3 model file not found: {path}")
+        if len(parts) == 5:
+            float(parts[4])  # the scale must be a number
+        digest = hashlib.sha256(path.read_bytes() + spec.encode() + base.encode()).hexdigest()
+        return Submission(f"residual_{parts[1]}:{path.stem}", spec, digest[:16])
     if spec.startswith("sb3:"):
         parts = spec.split(":", 2)
         if len(parts) != 3 or not parts[1] or not parts[2]:
@@ -100,17 +116,51 @@ def parse_submission(spec: str) -> Submission:
     return Submission(spec.rsplit(".", 1)[-1], spec, digest[:16])
 
 
-def _load_policy(spec: str) -> Any:
-    from zoe_env import interface
+_BASES = {"kinematic2d": "Kinematic2D", "kinematic3d": "Kinematic3D"}
 
+
+class ResidualPolicy:
+    """A base controller plus a scaled SB3 correction: action = clip(base + scale x agent).
+
+    When the model was trained on observations with the base action appended (its observation
+    space is 4 wider), the base action is appended here too.
+    """
+
+    def __init__(self, base: Any, model: Any, scale: float) -> None:
+        self.base, self.model, self.scale = base, model, scale
+        from zoe_env import interface
+
+        self.append_base = model.observation_space.shape[0] == interface.OBS_SIZE + 4
+
+    def predict(
+        self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> Any:
+        base, _ = self.base.predict(obs, episode_start=episode_start)
+        agent_obs = np.concatenate([obs, base], axis=-1) if self.append_base else obs
+        correction, _ = self.model.predict(agent_obs, deterministic=True)
+        return np.clip(base + self.scale * np.asarray(correction), -1.0, 1.0).astype(np.float32), None
+
+
+def _load_sb3(algo: str, path: str) -> Any:
+    import stable_baselines3
+
+    cls = getattr(stable_baselines3, algo, None)
+    if cls is None:
+        raise ValueError(f"stable_baselines3 has no algorithm {algo!r}")
+    return cls.load(path, device="cpu")
+
+
+def _load_policy(spec: str) -> Any:
+    from zoe_env import controllers, interface
+
+    if spec.startswith("residual:"):
+        parts = spec.split(":")
+        base = getattr(controllers, _BASES[parts[1]])(dt=0.05)
+        scale = float(parts[4]) if len(parts) == 5 else 0.1
+        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), scale)
     if spec.startswith("sb3:"):
         _, algo, path = spec.split(":", 2)
-        import stable_baselines3
-
-        cls = getattr(stable_baselines3, algo, None)
-        if cls is None:
-            raise ValueError(f"stable_baselines3 has no algorithm {algo!r}")
-        return cls.load(path, device="cpu")
+        return _load_sb3(algo, path)
     if spec.endswith(".py"):
         module_spec = importlib.util.spec_from_file_location("zoe_submission", spec)
         if module_spec is None or module_spec.loader is None:
