@@ -138,6 +138,19 @@ def _bench(argv: list[str]) -> int:
     return int(bench_main(argv))
 
 
+def _train(argv: list[str]) -> int:
+    """Run agents/train_residual.py of the source checkout in the current directory."""
+    import runpy
+    from pathlib import Path
+
+    script = Path.cwd() / "agents" / "train_residual.py"
+    if not script.is_file():
+        raise SystemExit("zoe train: run it from a zoe_env source checkout (agents/ is not installed)")
+    module = runpy.run_path(str(script))
+    module["main"](argv)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``zoe`` command."""
     parser = argparse.ArgumentParser(prog="zoe", description="zoe_env: the Zoë passive-steering benchmark")
@@ -209,6 +222,11 @@ def build_parser() -> argparse.ArgumentParser:
             print(__import__("zoe_env.hardware.mcap_log", fromlist=["x"]).summarise(a.file, a.plot)) or 0
         )
     )
+
+    train = sub.add_parser(
+        "train", help="train a residual RL agent (agents/train_residual.py)", add_help=False
+    )
+    train.set_defaults(func=None)
 
     bench = sub.add_parser("bench", help="speed benchmarks (run from a source checkout)", add_help=False)
     bench.set_defaults(func=None)
@@ -343,6 +361,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["bench"]:
         return _bench(argv[1:])
+    if argv[:1] == ["train"]:
+        return _train(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -1,0 +1,95 @@
+"""The residual wrapper and the training script (smoke)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import zoe_env  # noqa: F401
+from zoe_env import interface
+from zoe_env.controllers import Kinematic2D, Kinematic3D
+from zoe_env.wrappers import ResidualAction
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("cls", [Kinematic2D, Kinematic3D])
+def test_zero_residual_is_the_base_policy_bitwise(cls):
+    plain = gym.make("ZoeRough-v0")
+    wrapped = ResidualAction(gym.make("ZoeRough-v0"), cls(dt=0.05), scale=0.2)
+    base = cls(dt=0.05)
+    obs, _ = plain.reset(seed=7)
+    wobs, _ = wrapped.reset(seed=7)
+    assert wobs.shape == (interface.OBS_SIZE + 4,) and wrapped.observation_space.contains(wobs)
+    for k in range(120):
+        action, _ = base.predict(obs, episode_start=np.array([k == 0]))
+        np.testing.assert_array_equal(wobs[-4:], action)  # the base action is appended
+        obs, r1, t1, u1, _ = plain.step(action)
+        wobs, r2, t2, u2, _ = wrapped.step(np.zeros(4, dtype=np.float32))
+        assert obs.tobytes() == wobs[:-4].tobytes() and (r1, t1, u1) == (r2, t2, u2)
+
+
+def test_residual_adds_the_scaled_correction_and_clips():
+    wrapped = ResidualAction(
+        gym.make("ZoeFlat-v0"), Kinematic3D(dt=0.05), scale=0.5, append_base_action=False
+    )
+    obs, _ = wrapped.reset(seed=0)
+    assert obs.shape == (interface.OBS_SIZE,)
+    base = wrapped._base.copy()
+    _, _, _, _, info = wrapped.step(np.full(4, 1.0, dtype=np.float32))
+    np.testing.assert_array_equal(info["base_action"], base)
+    applied = wrapped.unwrapped.data.ctrl / 4.0
+    np.testing.assert_allclose(applied, np.clip(base + 0.5, -1, 1), atol=1e-6)
+    with pytest.raises(ValueError, match="shape"):
+        wrapped.step(np.zeros(3))
+    with pytest.raises(ValueError, match="finite"):
+        wrapped.step(np.array([np.nan, 0, 0, 0]))
+    with pytest.raises(ValueError, match="scale"):
+        ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), scale=0.0)
+
+
+def test_training_smoke_produces_a_loadable_model(tmp_path):
+    cmd = [
+        sys.executable,
+        "-m",
+        "zoe_env.cli",
+        "train",
+        "--algo",
+        "sac",
+        "--timesteps",
+        "200",
+        "--eval-freq",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--checkpoint-freq",
+        "100",
+        "--out",
+        str(tmp_path),
+        "--name",
+        "smoke",
+        "--no-progress-bar",
+    ]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    model_path = tmp_path / "smoke" / "model.zip"
+    assert model_path.exists() and list((tmp_path / "smoke" / "checkpoints").glob("*.zip"))
+    from stable_baselines3 import SAC
+
+    model = SAC.load(model_path, device="cpu")
+    assert model.observation_space.shape == (interface.OBS_SIZE + 4,)
+    action, _ = model.predict(np.zeros(interface.OBS_SIZE + 4), deterministic=True)
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1)
+    resumed = subprocess.run(
+        [*cmd[:-1], "--resume", "--no-progress-bar", "--timesteps", "100"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert resumed.returncode == 0 and "resuming from" in resumed.stdout

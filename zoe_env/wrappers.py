@@ -1,0 +1,76 @@
+"""Gymnasium wrappers: ``ResidualAction`` learns corrections on top of a base controller."""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ResidualAction"]
+
+
+class ResidualAction(
+    gym.Wrapper[NDArray[np.float64], NDArray[np.float32], NDArray[np.float64], NDArray[np.float32]]
+):
+    """Apply ``action = clip(base(obs) + scale * agent_action, -1, 1)``.
+
+    ``base_policy`` is anything with SB3's ``predict`` (e.g. :class:`zoe_env.controllers.Kinematic3D`);
+    it sees the env's own observation and keeps its state across steps (reset at episode start).
+    With ``append_base_action`` the agent's observation is the env's plus the base action (4 more
+    values in [-1, 1]). With a zero agent action the env behaves exactly as under the base policy.
+    """
+
+    def __init__(
+        self, env: gym.Env[Any, Any], base_policy: Any, scale: float = 0.1, append_base_action: bool = True
+    ) -> None:
+        super().__init__(env)
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"scale must be a finite number > 0, got {scale!r}")
+        if not hasattr(base_policy, "predict"):
+            raise TypeError("base_policy needs a predict(obs, state, episode_start, deterministic) method")
+        self.base_policy = base_policy
+        self.scale = float(scale)
+        self.append_base_action = bool(append_base_action)
+        inner = env.observation_space
+        assert isinstance(inner, gym.spaces.Box)
+        if self.append_base_action:
+            low = np.concatenate([inner.low, -np.ones(4)])
+            high = np.concatenate([inner.high, np.ones(4)])
+            self.observation_space = gym.spaces.Box(low, high, dtype=np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        self._base = np.zeros(4, dtype=np.float32)
+
+    def _base_action(self, obs: NDArray[np.float64], start: bool) -> NDArray[np.float32]:
+        action, _ = self.base_policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+    def _observe(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        if not self.append_base_action:
+            return obs
+        return np.concatenate([obs, self._base.astype(np.float64)])
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset the env and the base policy; return the (augmented) observation."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._base = self._base_action(obs, True)
+        return self._observe(obs), info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Add the scaled correction to the base action and step the env."""
+        correction = np.asarray(action, dtype=np.float32)
+        if correction.shape != (4,):
+            raise ValueError(f"the residual action must have shape (4,), got {correction.shape}")
+        if not np.all(np.isfinite(correction)):
+            raise ValueError(f"the residual action must be finite, got {correction.tolist()}")
+        if np.any(correction != 0.0):
+            combined = np.clip(self._base + np.float32(self.scale) * correction, -1.0, 1.0).astype(np.float32)
+        else:
+            combined = self._base  # exactly the base policy's action
+        obs, reward, terminated, truncated, info = self.env.step(combined)
+        info["base_action"] = self._base.copy()
+        self._base = self._base_action(obs, False)
+        return self._observe(obs), reward, terminated, truncated, info
