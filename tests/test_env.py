@@ -235,3 +235,10 @@ def test_rgb_array_rendering_follows_the_terrain():
     assert np.abs(env.render().astype(int) - frame).mean() > 0.1
     env.close()
     env.close()
+
+
+def test_reward_weights_from_a_dict():
+    env = ZoeEnv(terrain="flat", reward_weights={"heading": 20.0})
+    assert env.reward_weights.heading == 20.0 and env.reward_weights.progress == 10.0
+    with pytest.raises(ValueError, match="reward_weights"):
+        ZoeEnv(terrain="flat", reward_weights={"speed": 1.0})

@@ -286,6 +286,13 @@ def _default_entries() -> list[str]:
     root = Path.cwd()
     found = sorted(str(p) for p in (root / "baselines").glob("*.py") if not p.name.startswith("_"))
     found += sorted(str(p) for p in (root / "agents").glob("entry_*.py"))
+    listed = root / "agents" / "entries.txt"  # one submission spec per line (e.g. residual:...)
+    if listed.is_file():
+        found += [
+            line.strip()
+            for line in listed.read_text().splitlines()
+            if line.strip() and not line.startswith("#")
+        ]
     if not found:
         raise SystemExit("zoe: no entries found in ./baselines or ./agents; pass --entry SPEC")
     return found

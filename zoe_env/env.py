@@ -79,7 +79,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
     | `episode_length` | `20.0` | metres along the path before truncation |
     | `max_time` | `None` | seconds before truncation; None: 2 × length / speed + 10 s |
     | `control_rate` | `20.0` | control steps per second (physics runs at 500 Hz) |
-    | `reward_weights` | `RewardWeights()` | weights of the reward terms |
+    | `reward_weights` | `RewardWeights()` | weights of the reward terms (a dict of its fields works too) |
     | `sensor_noise` | `0.0` | scale of the Gaussian sensor noise (1.0: the assumed stds in `_NOISE_STD`) |
     | `latency_steps` | `0` | observation delay in control steps |
     | `friction_range` | `None` | (low, high) scale of wheel/terrain friction, drawn per reset |
@@ -107,7 +107,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         episode_length: float = 20.0,
         max_time: float | None = None,
         control_rate: float = 20.0,
-        reward_weights: RewardWeights | None = None,
+        reward_weights: RewardWeights | dict[str, float] | None = None,
         sensor_noise: float = 0.0,
         latency_steps: int = 0,
         friction_range: tuple[float, float] | None = None,
@@ -144,6 +144,13 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
             if max_time is None
             else _finite("max_time", max_time)
         )
+        if isinstance(reward_weights, dict):  # e.g. from a YAML config
+            try:
+                reward_weights = RewardWeights(**reward_weights)
+            except TypeError as err:
+                raise ValueError(
+                    f"reward_weights: {err}; fields are {list(RewardWeights.__dataclass_fields__)}"
+                ) from None
         self.reward_weights = reward_weights or RewardWeights()
         self.sensor_noise = _finite("sensor_noise", sensor_noise)
         if self.sensor_noise < 0.0:
