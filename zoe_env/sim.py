@@ -298,7 +298,9 @@ class ZoeSim:
         v_centre = np.copysign(np.linalg.norm(in_plane, axis=1), np.sum(v * forward, axis=1))
         rim = np.asarray(state.wheel_rates) * self.geometry.wheel_radius
         valid = np.abs(rim) >= _SLIP_MIN_RIM_SPEED
-        slip = np.where(valid, (1.0 - v_centre / np.where(valid, rim, 1.0)) * 100.0, 0.0)  # eq. (12)
+        slip = np.where(
+            valid, (1.0 - v_centre / np.where(valid, rim, 1.0)) * 100.0, 0.0
+        )  # eq. (12), as kinematics.wheel_slip
         # normal contact force per wheel: with a pyramidal cone the normal force is the sum of
         # the pyramid's edge forces (MuJoCo's parameterisation), 2 (condim - 1) of them
         force = np.zeros(4)
@@ -333,10 +335,6 @@ class ZoeSim:
             contact_normal_force=force,
             body_contact=body_contact,
         )
-
-    def _on_map(self, point: FloatArray, margin: float = 0.0) -> bool:
-        cfg = self.terrain_config
-        return bool(abs(point[0]) <= 0.5 * cfg.length - margin and abs(point[1]) <= 0.5 * cfg.width - margin)
 
     def on_map(self, margin: float = 0.5) -> bool:
         """Return whether every wheel centre is at least ``margin`` (m) inside the map."""

@@ -1,7 +1,7 @@
 # SAC hyperparameters keyed by env id (rl-baselines3-zoo style). The residual's scale and the
 # training env's domain randomisation are part of the config.
 ZoeRough-v0:
-  n_timesteps: 50000
+  n_timesteps: 60000
   n_envs: 2
   residual_scale: 0.1
   policy: MlpPolicy
@@ -20,5 +20,3 @@ ZoeRough-v0:
     friction_range: [0.7, 1.3]
     mass_range: [0.9, 1.1]
     dh_robot_source: roll
-    # the leaderboard scores heading: weigh it (and cross-track) well above the default
-    reward_weights: {heading: 20.0, cross_track: 2.0}
