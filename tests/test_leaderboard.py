@@ -185,6 +185,7 @@ def test_scoring_twice_gives_identical_numbers_and_resumes(tmp_path):
     assert json.dumps(strip[0], sort_keys=True) == json.dumps(strip[1], sort_keys=True)
     r = reports[0]
     assert r["suite_version"] == suite.version and r["seeds"] == 5 and "mujoco" in r["versions"]
+    assert r["entries"][0]["scenarios"]["flat_short"]["env_id"] == "ZoeFlat-v0"
     for e in r["entries"]:
         for sc in e["scenarios"].values():
             low, high = sc["ci95"]

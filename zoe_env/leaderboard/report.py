@@ -69,7 +69,13 @@ def build_report(suite: Suite, rows: list[dict[str, Any]]) -> dict[str, Any]:
     entries = []
     for entry, by_scenario in grouped.items():
         scenarios = {
-            name: _scenario_stats(by_scenario[name]) for name in suite.scenarios if name in by_scenario
+            name: {
+                "env_id": suite.scenarios[name].env_id,
+                "env_kwargs": suite.scenarios[name].kwargs,
+                **_scenario_stats(by_scenario[name]),
+            }
+            for name in suite.scenarios
+            if name in by_scenario
         }
         complete = set(scenarios) == set(suite.scenarios) and all(
             scenarios[n]["episodes"] == len(suite.scenarios[n].seeds) for n in suite.scenarios
@@ -158,8 +164,8 @@ def to_markdown(report: dict[str, Any]) -> str:
         )
     if report["entries"]:
         names = list(report["entries"][0]["scenarios"])
-        out += ["", "| scenario | " + " | ".join(e["entry"] for e in report["entries"]) + " |"]
-        out.append("|---|" + "---:|" * len(report["entries"]))
+        out += ["", "| scenario | env id | " + " | ".join(e["entry"] for e in report["entries"]) + " |"]
+        out.append("|---|---|" + "---:|" * len(report["entries"]))
         for name in names:
             cells = []
             for e in report["entries"]:
@@ -169,7 +175,8 @@ def to_markdown(report: dict[str, Any]) -> str:
                     if s
                     else "–"
                 )
-            out.append(f"| {name} | " + " | ".join(cells) + " |")
+            env_id = report["entries"][0]["scenarios"][name]["env_id"]
+            out.append(f"| {name} | {env_id} | " + " | ".join(cells) + " |")
         out += [
             "",
             "Cells: mean |final heading error| in degrees over the scenario's seeds, "
