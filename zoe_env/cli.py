@@ -99,7 +99,7 @@ def _run(args: argparse.Namespace) -> int:
     every = max(1, round(1.0 / (env.unwrapped.dt * args.fps))) if args.video else 0
     counter = [0]
 
-    def record(info: dict[str, object]) -> None:
+    def record(info: dict[str, object], obs: object, action: object) -> None:
         if counter[0] % every == 0:  # one frame per 1/fps of simulated time
             frames.append(env.render())
         counter[0] += 1

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from zoe_env.controllers import Kinematic2D
 from zoe_env.env import ZoeEnv
+from zoe_env.rollout import run_episode
 from zoe_env.terrain import FlatConfig
 
 __all__ = ["ArcResult", "drive_flat"]
@@ -53,25 +55,21 @@ def drive_flat(turn_radius: float, speed: float = 0.5, distance: float | None = 
         distance = 20.0 if math.isinf(turn_radius) else 1.5 * math.pi * abs(turn_radius)
     env = ZoeEnv(terrain=FIDELITY_GROUND, speed=speed, turn_radius=turn_radius, episode_length=distance)
     policy = Kinematic2D.for_env(env)
-    obs, info = env.reset(seed=0)
-    positions, slips = [], []
-    start = info["position"][:2].copy()
-    done = False
-    first = True
-    while not done:
-        action, _ = policy.predict(obs, episode_start=np.array([first]))
-        first = False
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-        if info["time"] >= SETTLE_TIME:
+    positions, slips, starts = [], [], []
+
+    def collect(info: dict[str, Any], obs: Any, action: Any) -> None:
+        if info.get("time", 0.0) >= SETTLE_TIME and "physics_error" not in info:
             positions.append(info["position"][:2].copy())
             if np.all(info["slip_valid"]):
                 slips.append(info["wheel_slip"])
+
+    summary = run_episode(
+        env, policy, seed=0, on_step=collect, on_reset=lambda info: starts.append(info["position"][:2].copy())
+    )
+    start = starts[0]
     env.close()
-    if "physics_error" in info or terminated:
-        raise RuntimeError(
-            f"fidelity run R={turn_radius} did not finish cleanly: {info.get('physics_error')}"
-        )
+    if summary.physics_error is not None or summary.terminated:
+        raise RuntimeError(f"fidelity run R={turn_radius} did not finish cleanly: {summary.physics_error}")
     path = np.array(positions)
     slip = np.array(slips)
     if math.isinf(turn_radius):
@@ -88,5 +86,5 @@ def drive_flat(turn_radius: float, speed: float = 0.5, distance: float | None = 
         slip_median_pct=np.median(slip, axis=0),
         slip_p95_pct=float(np.percentile(np.abs(slip), 95)),
         drift_deg=drift,
-        distance=float(info["progress"]),
+        distance=summary.progress_m,
     )

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from zoe_env import interface, terrain
+from zoe_env import interface, rollout, terrain
 from zoe_env.controllers import Kinematic2D, Kinematic3D
 from zoe_env.env import ZoeEnv
 
@@ -117,7 +117,6 @@ def run_episode(scenario: str, controller: str, seed: int) -> Episode:
     spec = SCENARIOS[scenario]
     env = ZoeEnv(**spec.env_kwargs)
     policy = _make_controller(controller, env)
-    obs, info = env.reset(seed=seed)
     rows: dict[str, list[Any]] = {
         k: []
         for k in (
@@ -135,14 +134,10 @@ def run_episode(scenario: str, controller: str, seed: int) -> Episode:
             "wheel_centres",
         )
     }
-    done, first = False, True
-    while not done:
-        action, _ = policy.predict(obs, episode_start=np.array([first]))
-        first = False
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
+
+    def trace(info: dict[str, Any], obs: Any, action: Any) -> None:
         if "physics_error" in info:
-            break
+            return
         fields_ = {
             "time": info["time"],
             "yaw": info["yaw"],
@@ -162,10 +157,12 @@ def run_episode(scenario: str, controller: str, seed: int) -> Episode:
             fields_["s_comp"], fields_["slope"] = np.ones(4), np.zeros(4)
         for key, value in fields_.items():
             rows[key].append(value)
+
+    summary = rollout.run_episode(env, policy, seed, on_step=trace)
     env.close()
     traces = {k: np.asarray(v) for k, v in rows.items()}
     final = math.degrees(float(traces["heading_error"][-1])) if len(traces["time"]) else math.nan
-    return Episode(scenario, controller, seed, final, traces, info.get("physics_error"))
+    return Episode(scenario, controller, seed, final, traces, summary.physics_error)
 
 
 def _ci95(values: Sequence[float]) -> float:
@@ -360,10 +357,9 @@ def format_table(doc: dict[str, Any]) -> str:
 
 def plot(episodes: Sequence[Episode], directory: str) -> list[str]:
     """Write the paper's figures (8, 9, 11, 15) as PNGs into ``directory``; return their paths."""
-    import matplotlib
+    from zoe_env._plotting import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     os.makedirs(directory, exist_ok=True)
     by_key = {(e.scenario, e.controller, e.seed): e for e in episodes}
@@ -388,11 +384,7 @@ def plot(episodes: Sequence[Episode], directory: str) -> list[str]:
             ax.legend(fontsize=7, loc="best")
         axes[-1].set_xlabel("time (s)")
         fig.suptitle(title)
-        fig.tight_layout()
-        path = os.path.join(directory, filename)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(save(fig, os.path.join(directory, filename), dpi=110))
 
     pose_figure("ramp_left", 0, "fig8_ramp_left.png", "Fig. 8: left wheels over the ramp, 0.15 m/s")
     pose_figure("rough", 0, "fig11_rough.png", "Fig. 11: rough terrain (seed 0), 0.5 m/s")
@@ -413,11 +405,7 @@ def plot(episodes: Sequence[Episode], directory: str) -> list[str]:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
         fig.suptitle("Fig. 9: Algorithm 2 on the left ramp (3-D controller)")
-        fig.tight_layout()
-        path = os.path.join(directory, "fig9_ramp_left_scomp.png")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(save(fig, os.path.join(directory, "fig9_ramp_left_scomp.png"), dpi=110))
 
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True, sharey=True)
     for ax, ctrl in zip(axes, ("2d", "3d"), strict=True):
@@ -431,11 +419,7 @@ def plot(episodes: Sequence[Episode], directory: str) -> list[str]:
         ax.legend(fontsize=7, ncol=4)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle("Fig. 15: commanded wheel speeds on the left ramp")
-    fig.tight_layout()
-    path = os.path.join(directory, "fig15_ramp_left_wheels.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    written.append(path)
+    written.append(save(fig, os.path.join(directory, "fig15_ramp_left_wheels.png"), dpi=110))
     return written
 
 

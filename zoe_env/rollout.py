@@ -39,14 +39,19 @@ def run_episode(
     env: Any,
     policy: Any,
     seed: int,
-    on_step: Callable[[dict[str, Any]], None] | None = None,
+    on_step: Callable[[dict[str, Any], Any, Any], None] | None = None,
     max_steps: int = 1_000_000,
+    on_reset: Callable[[dict[str, Any]], None] | None = None,
 ) -> EpisodeSummary:
     """Drive ``policy`` (SB3 ``predict`` interface) through one episode of ``env`` from ``seed``.
 
-    ``on_step`` is called with each step's ``info`` (e.g. to record a video frame).
+    ``on_step(info, obs, action)`` is called after every step with that step's ``info``, the
+    observation it returned and the action that produced it (e.g. to record a video frame or
+    a trace); ``on_reset(info)`` once with the reset's ``info``.
     """
     obs, info = env.reset(seed=seed)
+    if on_reset is not None:
+        on_reset(info)
     heading, cross = [], []
     total = 0.0
     terminated = truncated = False
@@ -59,7 +64,7 @@ def run_episode(
             heading.append(info["heading_error"])
             cross.append(info["cross_track_error"])
         if on_step is not None:
-            on_step(info)
+            on_step(info, obs, action)
         if terminated or truncated:
             break
     h = np.degrees(np.asarray(heading)) if heading else np.zeros(1)
