@@ -8,7 +8,21 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ResidualAction"]
+__all__ = ["ResidualAction", "residual_action"]
+
+
+def residual_action(base: Any, correction: Any, scale: float) -> NDArray[np.float32]:
+    """Return ``clip(base + scale * correction, -1, 1)`` in float32, as trained and as scored.
+
+    A zero correction returns the base action itself, bit for bit (``-0.0`` included), so that a
+    zero residual drives exactly as its base policy.
+    """
+    b: NDArray[np.float32] = np.asarray(base, dtype=np.float32)
+    c: NDArray[np.float32] = np.asarray(correction, dtype=np.float32)
+    if not np.any(c != 0.0):
+        return b
+    out: NDArray[np.float32] = np.clip(b + np.float32(scale) * c, -1.0, 1.0).astype(np.float32)
+    return out
 
 
 class ResidualAction(
@@ -66,10 +80,7 @@ class ResidualAction(
             raise ValueError(f"the residual action must have shape (4,), got {correction.shape}")
         if not np.all(np.isfinite(correction)):
             raise ValueError(f"the residual action must be finite, got {correction.tolist()}")
-        if np.any(correction != 0.0):
-            combined = np.clip(self._base + np.float32(self.scale) * correction, -1.0, 1.0).astype(np.float32)
-        else:
-            combined = self._base  # exactly the base policy's action
+        combined = residual_action(self._base, correction, self.scale)
         obs, reward, terminated, truncated, info = self.env.step(combined)
         info["base_action"] = self._base.copy()
         self._base = self._base_action(obs, False)

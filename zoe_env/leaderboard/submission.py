@@ -138,7 +138,9 @@ class ResidualPolicy:
         base, _ = self.base.predict(obs, episode_start=episode_start)
         agent_obs = np.concatenate([obs, base], axis=-1) if self.append_base else obs
         correction, _ = self.model.predict(agent_obs, deterministic=True)
-        return np.clip(base + self.scale * np.asarray(correction), -1.0, 1.0).astype(np.float32), None
+        from zoe_env.wrappers import residual_action
+
+        return residual_action(base, correction, self.scale), None
 
 
 def _load_sb3(algo: str, path: str) -> Any:
