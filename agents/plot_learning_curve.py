@@ -11,10 +11,9 @@ import numpy as np
 
 
 def main(run: str, out: str) -> None:
-    import matplotlib
+    from zoe_env._plotting import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     data = np.load(f"{run}/eval/evaluations.npz")
     steps, results = data["timesteps"], data["results"]
@@ -26,8 +25,7 @@ def main(run: str, out: str) -> None:
     ax.set_ylabel("validation return (tuning seeds)")
     ax.set_title(run.rstrip("/").split("/")[-1])
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    save(fig, out, dpi=110)
 
 
 if __name__ == "__main__":

@@ -66,7 +66,6 @@ def straight_drift(edit: Any = None) -> float:
 def rough_speed(resolution: float, seconds: float = 10.0) -> float:
     """Return physics steps per second on the paper's rough terrain at ``resolution``."""
     env = ZoeEnv(terrain=terrain.RoughConfig(resolution=resolution), episode_length=20.0)
-    env.reset(seed=0)
     policy = Kinematic2D.for_env(env)
     obs, _ = env.reset(seed=0)
     n = round(seconds / env.dt)

@@ -83,7 +83,6 @@ def env_step_rate(env: Any, seconds: float, rng: np.random.Generator, policy: An
 def overhead(env: Any, seconds: float, repeats: int, policy: Any = None) -> dict[str, float]:
     """Return raw and env rates and the overhead ratio = env step time / (frame_skip x raw step time)."""
     rng = np.random.default_rng(0)
-    env.reset(seed=0)
     raws, envs = [], []
     for _ in range(repeats):  # interleaved: machine noise hits both alike
         env.reset(seed=0)

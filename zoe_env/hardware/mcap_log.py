@@ -86,18 +86,15 @@ def summarise(path: str | Path, plot: str | None = None) -> str:
         )
         lines.append(f"  link counters at the end: {steps[-1].get('link', {})}")
         if plot:
-            import matplotlib
+            from zoe_env._plotting import pyplot, save
 
-            matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
+            plt = pyplot()
 
             fig, ax = plt.subplots(figsize=(6, 3))
             ax.plot([(s["time_ns"] - t0) * 1e-9 for s in steps], heading)
             ax.set_xlabel("wall time (s)")
             ax.set_ylabel("heading error (deg)")
             ax.grid(alpha=0.3)
-            fig.tight_layout()
-            fig.savefig(plot, dpi=100)
-            plt.close(fig)
+            save(fig, plot, dpi=100)
             lines.append(f"  wrote {plot}")
     return "\n".join(lines)

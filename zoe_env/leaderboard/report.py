@@ -118,6 +118,19 @@ def _header(report: dict[str, Any]) -> str:
     return f"{head}, {report['date']}; {packages}"
 
 
+def _cells(report: dict[str, Any], scenario: str, mean_fmt: str, ci_fmt: str, missing: str) -> list[str]:
+    """Return each entry's "mean [low, high]" of one scenario (``missing`` where it has none)."""
+    cells = []
+    for e in report["entries"]:
+        s = e["scenarios"].get(scenario)
+        if s is None:
+            cells.append(missing)
+            continue
+        low, high = s["ci95"]
+        cells.append(f"{s['mean_abs_final_heading_error_deg']:{mean_fmt}} [{low:{ci_fmt}}, {high:{ci_fmt}}]")
+    return cells
+
+
 def to_table(report: dict[str, Any]) -> str:
     """Return the ranked table for stdout."""
     lines = [_header(report), ""]
@@ -134,14 +147,7 @@ def to_table(report: dict[str, Any]) -> str:
         lines.append("mean |final heading error| (deg) [95 % bootstrap CI] per scenario")
         lines.append(f"{'scenario':<18}" + "".join(f"{e['entry']:>26}" for e in report["entries"]))
         for name in names:
-            cells = []
-            for e in report["entries"]:
-                s = e["scenarios"].get(name)
-                cells.append(
-                    f"{s['mean_abs_final_heading_error_deg']:7.2f} [{s['ci95'][0]:5.2f}, {s['ci95'][1]:5.2f}]"
-                    if s
-                    else "-"
-                )
+            cells = _cells(report, name, "7.2f", "5.2f", "-")
             lines.append(f"{name:<18}" + "".join(f"{c:>26}" for c in cells))
         for e in report["entries"]:
             for name, s in e["scenarios"].items():
@@ -167,14 +173,7 @@ def to_markdown(report: dict[str, Any]) -> str:
         out += ["", "| scenario | env id | " + " | ".join(e["entry"] for e in report["entries"]) + " |"]
         out.append("|---|---|" + "---:|" * len(report["entries"]))
         for name in names:
-            cells = []
-            for e in report["entries"]:
-                s = e["scenarios"].get(name)
-                cells.append(
-                    f"{s['mean_abs_final_heading_error_deg']:.2f} [{s['ci95'][0]:.2f}, {s['ci95'][1]:.2f}]"
-                    if s
-                    else "–"
-                )
+            cells = _cells(report, name, ".2f", ".2f", "–")
             env_id = report["entries"][0]["scenarios"][name]["env_id"]
             out.append(f"| {name} | {env_id} | " + " | ".join(cells) + " |")
         out += [
@@ -192,10 +191,9 @@ def to_json(report: dict[str, Any]) -> str:
 
 def plot(report: dict[str, Any], directory: str) -> list[str]:
     """Write per-scenario bar charts with CIs and the best entries' heading traces as PNGs."""
-    import matplotlib
+    from zoe_env._plotting import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     os.makedirs(directory, exist_ok=True)
     written = []
@@ -224,11 +222,7 @@ def plot(report: dict[str, Any], directory: str) -> list[str]:
     ax.set_ylabel("mean |final heading error| (deg)")
     ax.set_title(f"{report['suite_version']}")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = os.path.join(directory, "leaderboard_scenarios.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    written.append(path)
+    written.append(save(fig, os.path.join(directory, "leaderboard_scenarios.png"), dpi=110))
     for name in names:
         fig, ax = plt.subplots(figsize=(6, 3))
         for e in entries[:3]:
@@ -242,9 +236,5 @@ def plot(report: dict[str, Any], directory: str) -> list[str]:
         ax.set_title(name)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = os.path.join(directory, f"trace_{name}.png")
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        written.append(path)
+        written.append(save(fig, os.path.join(directory, f"trace_{name}.png"), dpi=100))
     return written
