@@ -178,6 +178,10 @@ def test_step_before_reset_raises():
         ({"control_rate": 0.0}, "control_rate"),
         ({"latency_steps": 1.5}, "latency_steps"),
         ({"friction_range": (1.2, 0.8)}, "friction_range"),
+        ({"speed_range": (0.2, 3.0)}, "speed_range"),
+        ({"speed_range": (0.0, 0.5)}, "speed_range"),
+        ({"curvature_range": (-0.1, 5.0)}, "curvature_range"),
+        ({"curvature_range": (0.1, -0.1)}, "curvature_range"),
         ({"sensor_noise": -1.0}, "sensor_noise"),
         ({"render_mode": "window"}, "render_mode"),
     ],
@@ -210,6 +214,28 @@ def test_noise_latency_and_randomisation_are_seeded():
     a = rollout_digest("ZoeRough-v0", 2, 60, **kwargs)
     assert a == rollout_digest("ZoeRough-v0", 2, 60, **kwargs)
     assert a != rollout_digest("ZoeRough-v0", 2, 60)
+
+
+def test_command_ranges_draw_a_command_per_reset_without_changing_the_terrain():
+    plain = ZoeEnv(terrain="rough_arc")
+    varied = ZoeEnv(terrain="rough_arc", speed_range=(0.15, 1.0), curvature_range=(-0.1, 0.1))
+    commands = set()
+    for seed in range(4):
+        plain.reset(seed=seed)
+        obs, _ = varied.reset(seed=seed)
+        fields = interface.read_observation(obs)
+        speed, curvature = float(fields["command_speed"]), float(fields["command_curvature"])
+        assert 0.15 <= speed <= 1.0 and -0.1 <= curvature <= 0.1
+        assert varied.speed == speed and varied.max_time == pytest.approx(2 * 20.0 / speed + 10.0)
+        commands.add((speed, curvature))
+        # the command draws come after the terrain's: a seed's terrain is the same either way
+        assert np.array_equal(plain.model.hfield_data, varied.model.hfield_data)
+        # the path turns with the drawn curvature
+        assert varied._path.curvature == pytest.approx(curvature)
+    assert len(commands) == 4
+    again = ZoeEnv(terrain="rough_arc", speed_range=(0.15, 1.0), curvature_range=(-0.1, 0.1))
+    first = interface.read_observation(again.reset(seed=3)[0])
+    assert float(first["command_speed"]) == speed and float(first["command_curvature"]) == curvature
 
 
 def test_latency_delays_the_observation():

@@ -84,6 +84,9 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
     | `latency_steps` | `0` | observation delay in control steps |
     | `friction_range` | `None` | (low, high) scale of wheel/terrain friction, drawn per reset |
     | `mass_range` | `None` | (low, high) scale of the chassis mass and inertia, drawn per reset |
+    | `speed_range` | `None` | (low, high) commanded speed, m/s, drawn per reset (replaces `speed`) |
+    | `curvature_range` | `None` | (low, high) commanded curvature 1/R̃, 1/m, drawn per reset (replaces |
+    | | | `turn_radius`); for training policies that generalise over commands |
     | `reject_invalid_actions` | `False` | NaN/inf actions hold the last command, reported in |
     | | | `info["action_rejected"]`, instead of raising `ValueError` |
     | `dh_robot_source` | `"truth"` | Δh_robot in the observation: `"truth"` (the sim's) or `"roll"` |
@@ -112,6 +115,8 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         latency_steps: int = 0,
         friction_range: tuple[float, float] | None = None,
         mass_range: tuple[float, float] | None = None,
+        speed_range: tuple[float, float] | None = None,
+        curvature_range: tuple[float, float] | None = None,
         reject_invalid_actions: bool = False,
         dh_robot_source: str = "truth",
         render_mode: str | None = None,
@@ -139,11 +144,8 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         self.control_rate = _finite("control_rate", control_rate)
         if not 1.0 <= self.control_rate <= 500.0:
             raise ValueError(f"control_rate must be in [1, 500] Hz, got {control_rate}")
-        self.max_time = (
-            2.0 * self.episode_length / max(abs(self.speed), 0.05) + 10.0
-            if max_time is None
-            else _finite("max_time", max_time)
-        )
+        self._max_time_given = None if max_time is None else _finite("max_time", max_time)
+        self.max_time = self._default_max_time() if max_time is None else self._max_time_given
         if isinstance(reward_weights, dict):  # e.g. from a YAML config
             try:
                 reward_weights = RewardWeights(**reward_weights)
@@ -160,6 +162,9 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         self.latency_steps = int(latency_steps)
         self.friction_range = _range("friction_range", friction_range)
         self.mass_range = _range("mass_range", mass_range)
+        self.speed_range = _range("speed_range", speed_range, high_bound=ZOE.wheel_speed_limit)  # m/s
+        # |1/R̃| <= 2/L: the steer limit, as for turn_radius
+        self.curvature_range = _range("curvature_range", curvature_range, -2.0 / ZOE.length, 2.0 / ZOE.length)
         self.reject_invalid_actions = bool(reject_invalid_actions)
         if dh_robot_source not in ("truth", "roll"):
             raise ValueError(f"dh_robot_source must be 'truth' or 'roll', got {dh_robot_source!r}")
@@ -188,6 +193,9 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         self._progress = 0.0
         self._steps = 0
 
+    def _default_max_time(self) -> float:
+        return 2.0 * self.episode_length / max(abs(self.speed), 0.05) + 10.0
+
     @property
     def dt(self) -> float:
         """Return the control period (s): ``frame_skip`` physics steps."""
@@ -206,6 +214,15 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
             self.sim.set_friction_scale(float(self.np_random.uniform(*self.friction_range)))
         if self.mass_range is not None:
             self.sim.set_mass_scale(float(self.np_random.uniform(*self.mass_range)))
+        # the command draws come last, so that the terrain of a seed does not depend on them
+        if self.speed_range is not None:
+            self.speed = float(self.np_random.uniform(*self.speed_range))
+        if self.curvature_range is not None:
+            curvature = float(self.np_random.uniform(*self.curvature_range))
+            self.turn_radius = math.inf if curvature == 0.0 else 1.0 / curvature
+            self._path = ArcPath(self.terrain_config.start_x, 0.0, self.turn_radius)
+        if self._max_time_given is None:
+            self.max_time = self._default_max_time()
         self.sim.reset(self.terrain_config.start_x, 0.0, 0.0)
         self._path.reset()
         self._roll_height = None
@@ -375,15 +392,25 @@ def _finite(name: str, value: Any) -> float:
     return number
 
 
-def _range(name: str, value: tuple[float, float] | None) -> tuple[float, float] | None:
+def _range(
+    name: str, value: tuple[float, float] | None, low_bound: float = 0.0, high_bound: float = math.inf
+) -> tuple[float, float] | None:
+    """Return ``value`` as a finite (low, high) pair with low_bound <= low <= high <= high_bound.
+
+    With the default bounds the pair is a positive scale: 0 < low (0 itself is refused).
+    """
     if value is None:
         return None
     try:
         low, high = (float(v) for v in value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (low, high) pair of scales, got {value!r}") from None
-    if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low <= high):
-        raise ValueError(f"{name} must satisfy 0 < low <= high (finite), got {value!r}")
+        raise ValueError(f"{name} must be a (low, high) pair, got {value!r}") from None
+    above = low > low_bound if low_bound == 0.0 else low >= low_bound
+    if not (math.isfinite(low) and math.isfinite(high) and above and low <= high <= high_bound):
+        lower = "0 <" if low_bound == 0.0 else f"{low_bound:.3g} <="
+        raise ValueError(
+            f"{name} must satisfy {lower} low <= high <= {high_bound:.3g} (finite), got {value!r}"
+        )
     return low, high
 
 
