@@ -408,9 +408,8 @@ def _range(
     above = low > low_bound if low_bound == 0.0 else low >= low_bound
     if not (math.isfinite(low) and math.isfinite(high) and above and low <= high <= high_bound):
         lower = "0 <" if low_bound == 0.0 else f"{low_bound:.3g} <="
-        raise ValueError(
-            f"{name} must satisfy {lower} low <= high <= {high_bound:.3g} (finite), got {value!r}"
-        )
+        upper = "" if math.isinf(high_bound) else f" <= {high_bound:.3g}"
+        raise ValueError(f"{name} must satisfy {lower} low <= high{upper} (finite), got {value!r}")
     return low, high
 
 
