@@ -76,6 +76,8 @@ for _f in OBS_FIELDS:
 _LOW = np.concatenate([np.full(f.size, f.low) for f in OBS_FIELDS])
 _HIGH = np.concatenate([np.full(f.size, f.high) for f in OBS_FIELDS])
 _ANGLES = ("roll", "yaw", "heading_error")
+_ANGLE_INDICES = tuple(_SLICES[name].start for name in _ANGLES)  # each a size-1 field
+_LOW_LIST, _HIGH_LIST = _LOW.tolist(), _HIGH.tolist()
 
 
 @dataclass(frozen=True)
@@ -113,38 +115,35 @@ def action_space() -> spaces.Box:
     return spaces.Box(low=-1.0, high=1.0, shape=(4,), dtype=np.float32)
 
 
-def _wrap(angle: FloatArray) -> FloatArray:
-    return np.asarray((angle + np.pi) % (2.0 * np.pi) - np.pi)
-
-
 def observation(state: RoverState, task: TaskSignals) -> FloatArray:
     """Return the observation vector of ``state`` and ``task``, wrapped and clipped to its bounds."""
     values = {
-        "roll": [state.roll],
-        "pitch": [state.pitch],
-        "yaw": [state.yaw],
-        "body_rates": list(state.body_rates),
-        "steer": [state.steer_front, state.steer_rear],
-        "axle_roll": [state.axle_roll],
-        "wheel_rates": list(state.wheel_rates),
-        "command_speed": [task.speed],
-        "command_curvature": [task.curvature],
-        "heading_error": [task.heading_error],
-        "cross_track_error": [task.cross_track_error],
-        "dh_robot": [state.dh_robot],
+        "roll": (state.roll,),
+        "pitch": (state.pitch,),
+        "yaw": (state.yaw,),
+        "body_rates": tuple(state.body_rates),
+        "steer": (state.steer_front, state.steer_rear),
+        "axle_roll": (state.axle_roll,),
+        "wheel_rates": tuple(state.wheel_rates),
+        "command_speed": (task.speed,),
+        "command_curvature": (task.curvature,),
+        "heading_error": (task.heading_error,),
+        "cross_track_error": (task.cross_track_error,),
+        "dh_robot": (state.dh_robot,),
     }
-    obs = np.empty(OBS_SIZE)
+    # plain floats, one array at the end: on 18 values numpy's per-call cost would dominate
+    flat: list[float] = []
     for f in OBS_FIELDS:
         v = values[f.name]
         if len(v) != f.size:
             raise ValueError(f"observation field {f.name} needs {f.size} values, got {len(v)}")
-        obs[_SLICES[f.name]] = v
-    if not np.all(np.isfinite(obs)):
-        bad = [f.name for f in OBS_FIELDS if not np.all(np.isfinite(obs[_SLICES[f.name]]))]
+        flat.extend(float(x) for x in v)
+    if not all(math.isfinite(x) for x in flat):
+        bad = [f.name for f in OBS_FIELDS if not all(math.isfinite(float(x)) for x in values[f.name])]
         raise ValueError(f"non-finite sensor values in observation fields {bad}")
-    for name in _ANGLES:
-        obs[_SLICES[name]] = _wrap(obs[_SLICES[name]])
-    return np.asarray(np.clip(obs, _LOW, _HIGH))
+    for i in _ANGLE_INDICES:  # wrapped to [-π, π), as task.wrap_angle
+        flat[i] = (flat[i] + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([min(max(x, lo), hi) for x, lo, hi in zip(flat, _LOW_LIST, _HIGH_LIST, strict=True)])
 
 
 def read_observation(obs: ArrayLike) -> dict[str, Any]:
@@ -188,10 +187,11 @@ def action_to_wheel_rates(action: ArrayLike, geometry: RoverGeometry = ZOE) -> t
         raise ValueError(
             f"action must have shape (4,) (wheel rates FL, FR, RL, RR in [-1, 1]), got {arr.shape}"
         )
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"action must be finite, got {arr.tolist()}")
-    clipped = np.clip(arr, -1.0, 1.0)
-    return clipped * geometry.wheel_rate_limit, bool(np.any(clipped != arr))
+    values = arr.tolist()  # plain floats: cheaper than numpy calls on four values
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"action must be finite, got {values}")
+    clipped = [min(max(v, -1.0), 1.0) for v in values]
+    return np.array(clipped) * geometry.wheel_rate_limit, clipped != values
 
 
 def wheel_rates_to_action(rates: ArrayLike, geometry: RoverGeometry = ZOE) -> FloatArray:

@@ -20,7 +20,6 @@ from numpy.typing import NDArray
 from zoe_env import assets
 from zoe_env.geometry import ZOE, RoverGeometry
 from zoe_env.interface import RoverState
-from zoe_env.kinematics import body_angles_from_matrix
 from zoe_env.terrain import Heightfield, TerrainConfig
 
 __all__ = ["C_PAPER_FROM_MUJOCO", "PhysicsError", "RoverTruth", "ZoeSim"]
@@ -33,6 +32,7 @@ C_PAPER_FROM_MUJOCO = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.
 _DROP_MARGIN = 0.002
 # Below this rim speed (m/s) slip is undefined; info reports NaN-free 0.0 and a flag.
 _SLIP_MIN_RIM_SPEED = 0.02
+_EDGES = np.arange(4)  # a pyramidal condim-3 contact's edge rows in efc_force
 
 
 class PhysicsError(RuntimeError):
@@ -125,7 +125,8 @@ class ZoeSim:
         self._axle_of_wheel = np.array([self._axles[i // 2] for i in range(4)])
         self._wheel_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
         self._wheel_of_geom[self._wheel_geoms] = np.arange(4)
-        self._prev_angles = np.zeros(4)
+        self._prev_angles = [0.0] * 4
+        self._rot = np.empty(9)  # read_state's rotation buffer
         self._prev_z = 0.0
         self.control_dt = m.opt.timestep * self.frame_skip
 
@@ -205,7 +206,7 @@ class ZoeSim:
     def reset_references(self) -> None:
         """Take the current state as the reference of the next encoder rates and height change."""
         d = self.data
-        self._prev_angles = np.array([d.sensordata[i] for i in self._wheel_angle_adr])
+        self._prev_angles = [d.sensordata.item(i) for i in self._wheel_angle_adr]
         self._prev_z = float(d.sensordata[self._adr[assets.SENSOR_POS] + 2])
         self._prev_centres = self._wheel_centres()
         self._centre_velocity = np.zeros((4, 3))
@@ -233,39 +234,39 @@ class ZoeSim:
 
     def read_state(self, update: bool = True) -> RoverState:
         """Return the sensor readings; ``update`` advances the encoder and height references."""
+        # plain floats: on four wheels and a 3x3 rotation, numpy's per-call cost dominates the step
         d = self.data
         s = d.sensordata
-        q = s[self._adr[assets.SENSOR_QUAT] : self._adr[assets.SENSOR_QUAT] + 4]
-        rot = np.empty(9)
-        mujoco.mju_quat2Mat(rot, q)
-        rot_paper = C_PAPER_FROM_MUJOCO @ rot.reshape(3, 3) @ C_PAPER_FROM_MUJOCO.T
-        gamma, beta, alpha = body_angles_from_matrix(rot_paper)
-        g = s[self._adr[assets.SENSOR_GYRO] : self._adr[assets.SENSOR_GYRO] + 3]
-        rates_paper = C_PAPER_FROM_MUJOCO @ g  # body frame: right, forward, up
-        angles = np.array([s[i] for i in self._wheel_angle_adr])
-        wheel_rates = (angles - self._prev_angles) / self.control_dt
-        z = float(s[self._adr[assets.SENSOR_POS] + 2])
+        adr = self._adr
+        rot = self._rot
+        mujoco.mju_quat2Mat(rot, s[adr[assets.SENSOR_QUAT] : adr[assets.SENSOR_QUAT] + 4])
+        r = rot.tolist()
+        # body_angles_from_matrix(C R Cᵀ), C = C_PAPER_FROM_MUJOCO, with the signed permutation
+        # written out: (C R Cᵀ)[2,1] = R[6], [2,0] = -R[7], [2,2] = R[8], [0,1] = -R[3], [1,1] = R[0]
+        beta = math.asin(max(-1.0, min(1.0, r[6])))
+        gamma = math.atan2(r[7], r[8])
+        alpha = math.atan2(r[3], r[0])
+        g0, g1, g2 = s[adr[assets.SENSOR_GYRO] : adr[assets.SENSOR_GYRO] + 3].tolist()
+        angles = [s.item(i) for i in self._wheel_angle_adr]
+        dt = self.control_dt
+        wheel_rates = tuple((a - b) / dt for a, b in zip(angles, self._prev_angles, strict=True))
+        z = s.item(adr[assets.SENSOR_POS] + 2)
         dh = z - self._prev_z
         if update:
             self._prev_angles, self._prev_z = angles, z
             centres = self._wheel_centres()
             # mean wheel-centre velocity over the step: the same window as the encoder rates
-            self._centre_velocity = (centres - self._prev_centres) / self.control_dt
+            self._centre_velocity = (centres - self._prev_centres) / dt
             self._prev_centres = centres
         return RoverState(
             roll=gamma,
             pitch=beta,
             yaw=alpha,
-            body_rates=(float(rates_paper[0]), float(rates_paper[1]), float(rates_paper[2])),
-            steer_front=float(s[self._adr[assets.FRONT_STEER]]),
-            steer_rear=float(s[self._adr[assets.REAR_STEER]]),
-            axle_roll=float(s[self._adr[assets.FRONT_ROLL]]),
-            wheel_rates=(
-                float(wheel_rates[0]),
-                float(wheel_rates[1]),
-                float(wheel_rates[2]),
-                float(wheel_rates[3]),
-            ),
+            body_rates=(-g1, g0, g2),  # C_PAPER_FROM_MUJOCO @ gyro: right, forward, up
+            steer_front=s.item(adr[assets.FRONT_STEER]),
+            steer_rear=s.item(adr[assets.REAR_STEER]),
+            axle_roll=s.item(adr[assets.FRONT_ROLL]),
+            wheel_rates=wheel_rates,
             dh_robot=dh,
         )
 
@@ -280,27 +281,33 @@ class ZoeSim:
     def truth(self, state: RoverState) -> RoverTruth:
         """Return privileged truth for ``info``: pose, terrain under the wheels, slip, contacts."""
         d = self.data
-        centres = d.xpos[self._wheel_body_index].copy()
+        centres = d.xpos[self._wheel_body_index]
         hf = self.heightfield
         half_x, half_y = 0.5 * self.terrain_config.length, 0.5 * self.terrain_config.width
+        points = centres.tolist()
         under = np.array(  # scalar lookups: faster than numpy on four points
             [
                 hf.height_at(x, y) if hf is not None and abs(x) <= half_x and abs(y) <= half_y else 0.0
-                for x, y in centres[:, :2].tolist()
+                for x, y, _ in points
             ]
         )
         # speed of each wheel centre in its wheel's plane (normal to the spin axis, the axle's
         # y axis): climbing and descending count in full; the sign follows the axle's x axis
-        frames = d.xmat[self._axle_of_wheel].reshape(4, 3, 3)
-        spin, forward = frames[:, :, 1], frames[:, :, 0]
-        v = self._centre_velocity
-        in_plane = v - np.sum(v * spin, axis=1, keepdims=True) * spin
-        v_centre = np.copysign(np.linalg.norm(in_plane, axis=1), np.sum(v * forward, axis=1))
-        rim = np.asarray(state.wheel_rates) * self.geometry.wheel_radius
-        valid = np.abs(rim) >= _SLIP_MIN_RIM_SPEED
-        slip = np.where(
-            valid, (1.0 - v_centre / np.where(valid, rim, 1.0)) * 100.0, 0.0
-        )  # eq. (12), as kinematics.wheel_slip
+        frames = d.xmat[self._axle_of_wheel].tolist()
+        rim_speeds = [w * self.geometry.wheel_radius for w in state.wheel_rates]
+        slip, valid = np.zeros(4), np.zeros(4, dtype=bool)
+        for k, ((vx, vy, vz), m, rim) in enumerate(
+            zip(self._centre_velocity.tolist(), frames, rim_speeds, strict=True)
+        ):
+            # xmat is row-major: the axle's x axis is column 0 (m[0], m[3], m[6]), its y axis column 1
+            along = vx * m[1] + vy * m[4] + vz * m[7]
+            px, py, pz = vx - along * m[1], vy - along * m[4], vz - along * m[7]
+            v_centre = math.copysign(
+                math.sqrt(px * px + py * py + pz * pz), vx * m[0] + vy * m[3] + vz * m[6]
+            )
+            if abs(rim) >= _SLIP_MIN_RIM_SPEED:
+                valid[k] = True
+                slip[k] = (1.0 - v_centre / rim) * 100.0  # eq. (12), as kinematics.wheel_slip
         # normal contact force per wheel: with a pyramidal cone the normal force is the sum of
         # the pyramid's edge forces (MuJoCo's parameterisation), 2 (condim - 1) of them
         force = np.zeros(4)
@@ -309,10 +316,10 @@ class ZoeSim:
         if n:
             con = d.contact
             geoms = con.geom[:n]
-            body_contact = bool(np.any(geoms == self._chassis_geom))
+            body_contact = bool((geoms == self._chassis_geom).any())
             addr, dims = con.efc_address[:n], con.dim[:n]
-            if np.all(dims == 3) and np.all(addr >= 0):  # the scene's condim: 4 edges each
-                normal = d.efc_force[addr[:, None] + np.arange(4)].sum(axis=1)
+            if (dims == 3).all() and (addr >= 0).all():  # the scene's condim: 4 edges each
+                normal = d.efc_force[addr[:, None] + _EDGES].sum(axis=1)
             else:
                 normal = np.array(
                     [
@@ -320,15 +327,15 @@ class ZoeSim:
                         for a, k in zip(addr, dims, strict=True)
                     ]
                 )
-            wheel = self._wheel_of_geom[geoms].max(axis=1)  # -1 where no wheel touches
-            mask = wheel >= 0
-            force = np.bincount(wheel[mask], weights=normal[mask], minlength=4)
-        power = float(np.sum(np.abs(d.actuator_force * d.qvel[self._wheel_dofs])))
+            # bin 0 collects the contacts that touch no wheel (index -1)
+            wheel = self._wheel_of_geom[geoms].max(axis=1) + 1
+            force = np.bincount(wheel, weights=normal, minlength=5)[1:]
+        power = float(np.abs(d.actuator_force * d.qvel[self._wheel_dofs]).sum())
         return RoverTruth(
             wheel_power=power,
             position=self.position(),
             yaw=state.yaw,
-            wheel_centres=centres,
+            wheel_centres=centres,  # a copy: fancy indexing
             terrain_under_wheels=under,
             wheel_slip=slip,
             slip_valid=valid,
@@ -339,7 +346,7 @@ class ZoeSim:
     def on_map(self, margin: float = 0.5) -> bool:
         """Return whether every wheel centre is at least ``margin`` (m) inside the map."""
         cfg = self.terrain_config
-        xy = np.abs(self.data.xpos[self._wheel_body_index, :2])
-        return bool(
-            np.all(xy[:, 0] <= 0.5 * cfg.length - margin) and np.all(xy[:, 1] <= 0.5 * cfg.width - margin)
+        x_max, y_max = 0.5 * cfg.length - margin, 0.5 * cfg.width - margin
+        return all(
+            abs(x) <= x_max and abs(y) <= y_max for x, y, _ in self.data.xpos[self._wheel_body_index].tolist()
         )

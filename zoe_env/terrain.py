@@ -267,11 +267,9 @@ class Heightfield:
             raise ValueError(f"point ({x:.3f}, {y:.3f}) m lies outside the {cfg.length} x {cfg.width} m map")
         j, i = min(int(u), ncol - 2), min(int(v), nrow - 2)
         fu, fv = u - j, v - i
-        h = self.heights
-        return float(
-            (1 - fv) * ((1 - fu) * h[i, j] + fu * h[i, j + 1])
-            + fv * ((1 - fu) * h[i + 1, j] + fu * h[i + 1, j + 1])
-        )
+        h = self.heights.item  # plain floats: numpy scalars cost more than the arithmetic
+        h00, h01, h10, h11 = float(h(i, j)), float(h(i, j + 1)), float(h(i + 1, j)), float(h(i + 1, j + 1))
+        return float((1 - fv) * ((1 - fu) * h00 + fu * h01) + fv * ((1 - fu) * h10 + fu * h11))
 
     def normalized(self) -> FloatArray:
         """Return heights mapped to [0, 1] over the config's height range (MuJoCo's hfield_data)."""
