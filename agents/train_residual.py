@@ -21,6 +21,40 @@ HERE = Path(__file__).resolve().parent
 ALGOS = ("sac", "ppo", "td3")
 TRAINING_SEED_BASE = 0  # zoe_env.leaderboard.suite.SEED_RANGES["training"]: 0..99_999
 VALIDATION_SEED_BASE = 100_000  # the tuning range: 100_000..199_999
+NORMALIZATION_FILE = "vecnormalize.pkl"  # beside a model.zip: its VecNormalize statistics
+
+
+def fixed_seed_eval(seed: int, *args: Any, **kwargs: Any) -> Any:
+    """Return SB3's EvalCallback, reseeding its env before every evaluation.
+
+    SB3 seeds the evaluation env once, so each evaluation would meet new episodes and the
+    "best" model would be the luckiest; reseeded, every evaluation replays the same validation
+    episodes and the best model is the best on them.
+    """
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    class _FixedSeedEval(EvalCallback):
+        def _on_step(self) -> bool:
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                self.eval_env.seed(seed)
+            return super()._on_step()
+
+    return _FixedSeedEval(*args, **kwargs)
+
+
+def save_normalization_callback(path: Path) -> Any:
+    """Return an SB3 callback that saves the training env's VecNormalize statistics to ``path``."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Save(BaseCallback):
+        def _on_step(self) -> bool:
+            env = self.model.get_vec_normalize_env()
+            if env is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                env.save(str(path))
+            return True
+
+    return _Save()
 
 
 @dataclass
@@ -82,9 +116,9 @@ def main(argv: list[str] | None = None) -> str:
     """Train, save ``<out>/<name>/model.zip`` and return its path."""
     args = parse_args(argv)
     import stable_baselines3 as sb3
-    from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
-    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     hp = dict(args.hyperparams)
     total = args.timesteps or int(hp.pop("n_timesteps"))
@@ -92,6 +126,12 @@ def main(argv: list[str] | None = None) -> str:
     n_envs = int(hp.pop("n_envs", 1))
     scale = float(hp.pop("residual_scale", 0.1))
     env_kwargs = dict(hp.pop("env_kwargs", {}))
+    # env i of n_envs gets env_kwargs updated by variant i mod len(variants) (e.g. straight
+    # paths on one terrain, arcs on another); the validation env runs each variant once
+    variants = [dict(v) for v in hp.pop("env_variants", [{}])] or [{}]
+    # observations span rad, m and rad/s with ranges 100x apart (a heading error of 0.03 rad next
+    # to wheel rates of 5 rad/s): VecNormalize's running mean/std makes each input O(1)
+    normalize = bool(hp.pop("normalize_obs", False))
     name = args.name or f"{args.algo}_{args.env_id}_s{args.seed}"
     run = Path(args.out) / name
     run.mkdir(parents=True, exist_ok=True)
@@ -104,29 +144,43 @@ def main(argv: list[str] | None = None) -> str:
                 "timesteps": total,
                 "n_envs": n_envs,
                 "residual_scale": scale,
+                "normalize_obs": normalize,
                 "env_kwargs": env_kwargs,
+                "env_variants": variants,
                 "hyperparams": hp,
             }
         )
     )
 
-    train_env = make_vec_env(
-        lambda: make_env(args.env_id, env_kwargs, scale),
-        n_envs=n_envs,
-        seed=TRAINING_SEED_BASE + 1000 * args.seed,
-        monitor_dir=str(run / "monitor"),
-    )
-    eval_env = make_vec_env(
-        lambda: Monitor(make_env(args.env_id, env_kwargs, scale)),
-        n_envs=1,
-        seed=VALIDATION_SEED_BASE + args.seed,
-    )
+    def env_fn(i: int, monitor: str | None) -> Any:
+        kwargs = {**env_kwargs, **variants[i % len(variants)]}
+        return lambda: Monitor(make_env(args.env_id, kwargs, scale), filename=monitor and f"{monitor}/{i}")
+
+    (run / "monitor").mkdir(exist_ok=True)
+    train_env = DummyVecEnv([env_fn(i, str(run / "monitor")) for i in range(n_envs)])
+    train_env.seed(TRAINING_SEED_BASE + 1000 * args.seed)  # env i resets first with seed + i
+    eval_env = DummyVecEnv([env_fn(i, None) for i in range(len(variants))])
+    eval_env.seed(VALIDATION_SEED_BASE + 1000 * args.seed)
 
     cls = getattr(sb3, args.algo.upper())
-    checkpoints = sorted(glob.glob(str(run / "checkpoints" / "*.zip")), key=os.path.getmtime)
-    if args.resume and checkpoints:
-        model = cls.load(checkpoints[-1], env=train_env, device="cpu")
-        print(f"resuming from {checkpoints[-1]} at {model.num_timesteps} steps")
+    checkpoints = sorted(glob.glob(str(run / "checkpoints" / "*_steps.zip")), key=os.path.getmtime)
+    latest = Path(checkpoints[-1]) if args.resume and checkpoints else None
+    if normalize:
+        stats = latest and latest.with_name(latest.name.replace("rl_model_", "rl_model_vecnormalize_"))
+        stats = stats.with_suffix(".pkl") if stats else None
+        if stats and stats.is_file():
+            train_env = VecNormalize.load(str(stats), train_env)
+        else:
+            train_env = VecNormalize(train_env, norm_obs=True, norm_reward=False)
+        eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False)
+    if latest is not None:
+        model = cls.load(latest, env=train_env, device="cpu")
+        buffer = latest.with_name(latest.name.replace("rl_model_", "rl_model_replay_buffer_")).with_suffix(
+            ".pkl"
+        )
+        if buffer.is_file() and hasattr(model, "load_replay_buffer"):
+            model.load_replay_buffer(buffer)
+        print(f"resuming from {latest} at {model.num_timesteps} steps")
     else:
         model = cls(
             env=train_env,
@@ -137,16 +191,25 @@ def main(argv: list[str] | None = None) -> str:
             **hp,
         )
     callbacks = [
-        EvalCallback(
+        fixed_seed_eval(
+            VALIDATION_SEED_BASE + 1000 * args.seed,
             eval_env,
             n_eval_episodes=args.eval_episodes,
             eval_freq=max(1, args.eval_freq // n_envs),
             best_model_save_path=str(run / "best"),
             log_path=str(run / "eval"),
             deterministic=True,
+            # the best model's normalisation statistics go beside it (EvalCallback syncs them
+            # from the training env before every evaluation)
+            callback_on_new_best=save_normalization_callback(run / "best" / NORMALIZATION_FILE)
+            if normalize
+            else None,
         ),
         CheckpointCallback(
-            save_freq=max(1, args.checkpoint_freq // n_envs), save_path=str(run / "checkpoints")
+            save_freq=max(1, args.checkpoint_freq // n_envs),
+            save_path=str(run / "checkpoints"),
+            save_replay_buffer=args.algo != "ppo",
+            save_vecnormalize=normalize,
         ),
     ]
     model.learn(
@@ -157,6 +220,8 @@ def main(argv: list[str] | None = None) -> str:
     )
     path = run / "model.zip"
     model.save(path)
+    if normalize:
+        train_env.save(str(run / NORMALIZATION_FILE))
     train_env.close()
     eval_env.close()
     print(f"saved {path}")

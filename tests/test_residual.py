@@ -85,6 +85,17 @@ def test_training_smoke_produces_a_loadable_model(tmp_path):
     assert model.observation_space.shape == (interface.OBS_SIZE + 4,)
     action, _ = model.predict(np.zeros(interface.OBS_SIZE + 4), deterministic=True)
     assert action.shape == (4,) and np.all(np.abs(action) <= 1)
+    # trained on normalised observations: the statistics lie beside the final and the best model,
+    # and the leaderboard's loader applies them
+    for folder in (tmp_path / "smoke", tmp_path / "smoke" / "best"):
+        assert (folder / "vecnormalize.pkl").is_file()
+    from zoe_env.leaderboard.submission import NormalizedModel, _load_policy
+
+    policy = _load_policy(f"residual:kinematic3d:SAC:{model_path}:0.1")
+    assert isinstance(policy.model, NormalizedModel)
+    obs, _ = gym.make("ZoeRough-v0").reset(seed=0)
+    act, _ = policy.predict(obs, episode_start=np.array([True]))
+    assert act.shape == (4,) and np.all(np.isfinite(act))
     resumed = subprocess.run(
         [*cmd[:-1], "--resume", "--no-progress-bar", "--timesteps", "100"],
         cwd=ROOT,
@@ -92,4 +103,5 @@ def test_training_smoke_produces_a_loadable_model(tmp_path):
         text=True,
         timeout=600,
     )
-    assert resumed.returncode == 0 and "resuming from" in resumed.stdout
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "resuming from" in resumed.stdout and "at 200 steps" in resumed.stdout

@@ -9,6 +9,9 @@ A submission is one of:
 * a residual model on top of a named base controller:
   ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE]`` (scale of the correction, default 0.1).
 
+A model trained on normalised observations (SB3's ``VecNormalize``) carries its statistics in
+a ``vecnormalize.pkl`` beside the ``.zip``; it is loaded with the model and part of its hash.
+
 The policy runs in its own spawned process and sees only observations: never the
 simulator, the seed or ``info``. :class:`PolicyProcess` enforces per-call time limits and
 turns an exception, a hang, a NaN or a wrong shape into a :class:`PolicyFailure`.
@@ -92,7 +95,7 @@ def parse_submission(spec: str) -> Submission:
             raise ValueError(f"SB3 model file not found: {path}")
         if len(parts) == 5:
             float(parts[4])  # the scale must be a number
-        digest = hashlib.sha256(path.read_bytes() + spec.encode() + base.encode()).hexdigest()
+        digest = hashlib.sha256(_model_bytes(path) + spec.encode() + base.encode()).hexdigest()
         return Submission(f"residual_{parts[1]}:{path.stem}", spec, digest[:16])
     if spec.startswith("sb3:"):
         parts = spec.split(":", 2)
@@ -101,7 +104,7 @@ def parse_submission(spec: str) -> Submission:
         path = Path(parts[2])
         if not path.is_file():
             raise ValueError(f"SB3 model file not found: {path}")
-        digest = hashlib.sha256(path.read_bytes() + base.encode()).hexdigest()
+        digest = hashlib.sha256(_model_bytes(path) + base.encode()).hexdigest()
         return Submission(f"{parts[1].lower()}:{path.stem}", spec, digest[:16])
     path = Path(spec)
     if path.suffix == ".py":
@@ -117,6 +120,13 @@ def parse_submission(spec: str) -> Submission:
 
 
 _BASES = {"kinematic2d": "Kinematic2D", "kinematic3d": "Kinematic3D"}
+NORMALIZATION_FILE = "vecnormalize.pkl"  # agents/train_residual.py saves it beside each model
+
+
+def _model_bytes(path: Path) -> bytes:
+    """Return the bytes a model's results depend on: the .zip and its normalisation statistics."""
+    stats = path.with_name(NORMALIZATION_FILE)
+    return path.read_bytes() + (stats.read_bytes() if stats.is_file() else b"")
 
 
 class ResidualPolicy:
@@ -143,13 +153,41 @@ class ResidualPolicy:
         return residual_action(base, correction, self.scale), None
 
 
+class NormalizedModel:
+    """An SB3 model that normalises each observation with its frozen ``VecNormalize`` statistics."""
+
+    def __init__(self, model: Any, stats: Any) -> None:
+        self.model, self.stats = model, stats
+        self.observation_space = model.observation_space
+
+    def predict(
+        self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> Any:
+        normalized = self.stats.normalize_obs(np.asarray(obs, dtype=np.float64))
+        return self.model.predict(normalized, state, episode_start, deterministic)
+
+
 def _load_sb3(algo: str, path: str) -> Any:
+    import pickle
+
     import stable_baselines3
 
     cls = getattr(stable_baselines3, algo, None)
     if cls is None:
         raise ValueError(f"stable_baselines3 has no algorithm {algo!r}")
-    return cls.load(path, device="cpu")
+    model = cls.load(path, device="cpu")
+    stats_path = Path(path).with_name(NORMALIZATION_FILE)
+    if not stats_path.is_file():
+        return model
+    with stats_path.open("rb") as f:
+        stats = pickle.load(f)  # a VecNormalize without its env; SB3's own format (VecNormalize.save)
+    if stats.obs_rms.mean.shape != model.observation_space.shape:
+        raise ValueError(
+            f"{stats_path} normalises observations of shape {stats.obs_rms.mean.shape}, "
+            f"but the model {path} takes {model.observation_space.shape}"
+        )
+    stats.training = False
+    return NormalizedModel(model, stats)
 
 
 def _load_policy(spec: str) -> Any:

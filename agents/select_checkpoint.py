@@ -1,0 +1,101 @@
+"""Pick a training run's checkpoint by mean |final heading error| on validation seeds.
+
+SB3's EvalCallback keeps the model of the highest validation *return*, which mixes progress,
+heading and cross-track terms; the leaderboard scores the final heading alone. This script
+scores every checkpoint of a run (and its ``best/`` model) with the leaderboard's own runner
+on the suite's scenarios, but on seeds of the **tuning** range (100,000+), never on the
+evaluation seeds, and copies the winner with its normalisation statistics to ``--out``.
+
+    python agents/select_checkpoint.py agents/runs/sac_ZoeRough-v0_s0 --out agents/residual_sac
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import statistics
+import tempfile
+from pathlib import Path
+
+# the suite's randomised scenario and its nominal rough scenario, on tuning seeds
+DEFAULT_SCENARIOS = ("rough_randomised", "rough")
+NORMALIZATION_FILE = "vecnormalize.pkl"
+
+
+def candidates(run: Path) -> dict[str, tuple[Path, Path | None]]:
+    """Return {label: (model.zip, vecnormalize.pkl or None)} of a run's checkpoints and best model."""
+    out: dict[str, tuple[Path, Path | None]] = {}
+    for zip_path in sorted((run / "checkpoints").glob("rl_model_*_steps.zip")):
+        steps = re.search(r"_(\d+)_steps", zip_path.name)
+        if steps is None:
+            continue
+        stats = zip_path.with_name(f"rl_model_vecnormalize_{steps.group(1)}_steps.pkl")
+        out[f"{int(steps.group(1)):>7d} steps"] = (zip_path, stats if stats.is_file() else None)
+    best = run / "best" / "best_model.zip"
+    if best.is_file():
+        stats = best.with_name(NORMALIZATION_FILE)
+        out["best (EvalCallback)"] = (best, stats if stats.is_file() else None)
+    final = run / "model.zip"
+    if final.is_file():
+        stats = final.with_name(NORMALIZATION_FILE)
+        out["final"] = (final, stats if stats.is_file() else None)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Score the checkpoints, print a table and copy the winner."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run", type=Path, help="a training run folder (agents/runs/<name>)")
+    p.add_argument("--algo", default="SAC")
+    p.add_argument("--scale", type=float, default=0.1, help="the run's residual_scale")
+    p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS))
+    p.add_argument("--seeds", default="100000-100019", help="tuning-range seeds, A-B")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--out", type=Path, default=None, help="copy the winner here (model.zip + statistics)")
+    args = p.parse_args(argv)
+
+    from zoe_env.leaderboard.runner import evaluate
+    from zoe_env.leaderboard.store import Store
+    from zoe_env.leaderboard.submission import parse_submission
+    from zoe_env.leaderboard.suite import load_suite, seed_purpose
+
+    lo, _, hi = args.seeds.partition("-")
+    seeds = list(range(int(lo), int(hi or lo) + 1))
+    if any(seed_purpose(s) != "tuning" for s in seeds):
+        raise SystemExit("select_checkpoint: --seeds must lie in the tuning range (100000-199999)")
+    suite = load_suite()
+    found = candidates(args.run)
+    if not found:
+        raise SystemExit(f"select_checkpoint: no checkpoints under {args.run}")
+    scores: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Store(str(Path(tmp) / "selection.db"))
+        for label, (model, stats) in found.items():
+            folder = Path(tmp) / re.sub(r"\W+", "_", label.strip())
+            folder.mkdir()
+            shutil.copy(model, folder / "model.zip")
+            if stats is not None:
+                shutil.copy(stats, folder / NORMALIZATION_FILE)
+            sub = parse_submission(f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}")
+            evaluate([sub], suite, store, args.scenarios, dict.fromkeys(args.scenarios, seeds), args.workers)
+            rows = store.rows(suite.version, {sub.name: sub.code_hash})
+            # an episode without a final heading (the policy failed) counts as the worst, 180 deg
+            finals = [r["final_heading_error_deg"] for r in rows]
+            scores[label] = statistics.fmean(180.0 if v is None else abs(v) for v in finals)
+            print(f"{label:<22} mean |final heading error| {scores[label]:.3f} deg over {len(rows)} episodes")
+        store.close()
+    winner = min(scores, key=scores.__getitem__)
+    print(f"winner: {winner} ({scores[winner]:.3f} deg)")
+    if args.out is not None:
+        model, stats = found[winner]
+        args.out.mkdir(parents=True, exist_ok=True)
+        shutil.copy(model, args.out / "model.zip")
+        if stats is not None:
+            shutil.copy(stats, args.out / NORMALIZATION_FILE)
+        print(f"copied to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
