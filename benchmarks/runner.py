@@ -46,48 +46,71 @@ def _median(fn: Callable[[], float], repeats: int) -> float:
     return statistics.median(fn() for _ in range(repeats))
 
 
-def raw_step_rate(env: Any, seconds: float, rng: np.random.Generator) -> float:
-    """Return raw ``mj_step``/s of ``env``'s model under random wheel commands (no Python env)."""
-    m, d = env.unwrapped.model, env.unwrapped.data
-    skip = env.unwrapped.frame_skip
-    low, high = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
-    n = max(1, round(seconds / (m.opt.timestep * skip)))
-    ctrls = rng.uniform(low, high, size=(n, m.nu))
-    start = time.perf_counter()
-    for k in range(n):
-        d.ctrl[:] = ctrls[k]
-        mujoco.mj_step(m, d, nstep=skip)
-    return n * skip / (time.perf_counter() - start)
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads, warm start included
 
 
-def env_step_rate(env: Any, seconds: float, rng: np.random.Generator, policy: Any = None) -> float:
-    """Return ``env.step``/s under random actions (or ``policy``'s), resetting when done."""
-    n = max(1, round(seconds / env.unwrapped.dt))
-    obs, _ = env.reset(seed=int(rng.integers(1 << 30)))
-    actions = rng.uniform(-1, 1, size=(n, env.action_space.shape[0])).astype(np.float32)
+def drive(
+    env: Any, steps: int, seed: int, policy: Any = None, record: list[tuple[Any, Any]] | None = None
+) -> float:
+    """Return ``env.step``/s over ``steps`` steps from ``reset(seed)``, under ``policy`` or random actions.
+
+    Random actions are drawn from a generator seeded by ``seed``, so a second call with the same
+    arguments drives the same trajectory, bit for bit; with ``record`` it appends, for every step,
+    MuJoCo's state before the step and the control the step applied (timing that call is moot).
+    """
+    u = env.unwrapped
+    m, d = u.model, u.data
+    actions = np.random.default_rng(seed).uniform(-1, 1, size=(steps, env.action_space.shape[0]))
+    actions = actions.astype(env.action_space.dtype)
+    obs, _ = env.reset(seed=seed)
     first = True
     start = time.perf_counter()
-    for k in range(n):
+    for k in range(steps):
         if policy is not None:
             action, _ = policy.predict(obs, episode_start=np.array([first]))
             first = False
         else:
             action = actions[k]
+        if record is not None:
+            state = np.empty(mujoco.mj_stateSize(m, _STATE))
+            mujoco.mj_getState(m, d, state, _STATE)
         obs, _, terminated, truncated, _ = env.step(action)
+        if record is not None:
+            record.append((state, d.ctrl.copy()))
         if terminated or truncated:
             obs, _ = env.reset()
             first = True
-    return n / (time.perf_counter() - start)
+    return steps / (time.perf_counter() - start)
+
+
+def replay_step_rate(env: Any, record: list[tuple[Any, Any]]) -> float:
+    """Return raw ``mj_step``/s on the recorded states: the env's own physics, no Python env around it."""
+    u = env.unwrapped
+    m, d, skip = u.model, u.data, u.frame_skip
+    total = 0.0
+    for state, ctrl in record:
+        mujoco.mj_setState(m, d, state, _STATE)
+        d.ctrl[:] = ctrl
+        start = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=skip)
+        total += time.perf_counter() - start
+    return len(record) * skip / total
 
 
 def overhead(env: Any, seconds: float, repeats: int, policy: Any = None) -> dict[str, float]:
-    """Return raw and env rates and the overhead ratio = env step time / (frame_skip x raw step time)."""
-    rng = np.random.default_rng(0)
+    """Return raw and env rates and the overhead ratio = env step time / (frame_skip x raw step time).
+
+    The raw rate replays the very states the env stepped through (recorded in a second, untimed
+    drive of the same trajectory): on rough ground the physics costs more once the rover leaves
+    its flat start pad, and a raw loop that stayed on the pad would flatter the ratio's denominator.
+    """
+    steps = max(1, round(seconds / env.unwrapped.dt))
     raws, envs = [], []
-    for _ in range(repeats):  # interleaved: machine noise hits both alike
-        env.reset(seed=0)
-        raws.append(raw_step_rate(env, seconds, rng))
-        envs.append(env_step_rate(env, seconds, rng, policy))
+    for seed in range(repeats):  # interleaved: machine noise hits both alike
+        envs.append(drive(env, steps, seed, policy))
+        record: list[tuple[Any, Any]] = []
+        drive(env, steps, seed, policy, record)
+        raws.append(replay_step_rate(env, record))
     raw, rate = statistics.median(raws), statistics.median(envs)
     skip = env.unwrapped.frame_skip
     return {
@@ -95,6 +118,7 @@ def overhead(env: Any, seconds: float, repeats: int, policy: Any = None) -> dict
         "env_step_per_s": rate,
         "overhead_ratio": (1.0 / rate) / (skip / raw),
         "real_time_factor": rate * env.unwrapped.dt,
+        "raw_real_time_factor": raw * env.unwrapped.model.opt.timestep,
     }
 
 
@@ -111,24 +135,68 @@ def reset_ms(env_id: str, repeats: int) -> float:
     return statistics.median(times)
 
 
-def vector_scaling(env_id: str, seconds: float) -> dict[str, float]:
-    """Return env steps/s with 1 process and with 2 (Gymnasium AsyncVectorEnv), and their ratio."""
-    rates = {}
+def _raw_physics_worker(seconds: float) -> float:
+    """Return raw mj_step/s of the rough scene for ``seconds`` of wall time (one process)."""
+    env = ZoeEnv(terrain="rough")
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    d.ctrl[:] = 0.5 / 0.325  # cruise (0.5 m/s at the rim): off the pad onto the rough ground
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        mujoco.mj_step(m, d, nstep=env.frame_skip)
+        steps += env.frame_skip
+    return steps / (time.perf_counter() - start)
+
+
+def _vector_rate(make: Callable[[int], Any], n: int, steps: int) -> float:
+    venv = make(n)
+    venv.reset()
+    acts = np.random.default_rng(0).uniform(-1, 1, size=(steps, n, 4)).astype(np.float32)
+    start = time.perf_counter()
+    for k in range(steps):
+        venv.step(acts[k])
+    rate = steps * n / (time.perf_counter() - start)
+    venv.close()
+    return rate
+
+
+def vector_scaling(env_id: str, seconds: float) -> dict[str, Any]:
+    """Return steps/s of 1 and 2 processes: raw physics (the ceiling), AsyncVectorEnv, SubprocVecEnv.
+
+    The raw ceiling runs the bare mj_step loop in 1 and then 2 concurrent processes: no env, no
+    pipes, so its scaling is what the cores themselves give.
+    """
+    import multiprocessing as mp
+
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    out: dict[str, Any] = {}
+    ctx = mp.get_context("fork")
     for n in (1, 2):
+        with ctx.Pool(n) as pool:
+            out[f"raw_physics_{n}"] = sum(pool.map(_raw_physics_worker, [seconds] * n))
+    out["raw_physics_scaling"] = out["raw_physics_2"] / out["raw_physics_1"]
+    steps = max(1, round(seconds * 400))  # about `seconds` of wall time per run at 400 steps/s
+
+    def asynchronous(n: int) -> Any:
         venv = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id)] * n, context="fork")
         venv.reset(seed=0)
-        steps = max(1, round(seconds / 0.05))
-        acts = np.random.default_rng(0).uniform(-1, 1, size=(steps, n, 4)).astype(np.float32)
-        start = time.perf_counter()
-        for k in range(steps):
-            venv.step(acts[k])
-        rates[n] = steps * n / (time.perf_counter() - start)
-        venv.close()
-    return {
-        "one_process_steps_per_s": rates[1],
-        "two_process_steps_per_s": rates[2],
-        "scaling": rates[2] / rates[1],
-    }
+        return venv
+
+    def subprocess_vec(n: int) -> Any:
+        venv = SubprocVecEnv([lambda: gym.make(env_id)] * n, start_method="fork")
+        venv.seed(0)
+        return venv
+
+    for name, make in (("async_vector_env", asynchronous), ("subproc_vec_env", subprocess_vec)):
+        one, two = (_vector_rate(make, n, steps // n) for n in (1, 2))
+        out[f"{name}_1"], out[f"{name}_2"], out[f"{name}_scaling"] = one, two, two / one
+    best = max(("async_vector_env", "subproc_vec_env"), key=lambda k: out[f"{k}_scaling"])
+    out["best"] = best
+    out["one_process_steps_per_s"] = out[f"{best}_1"]
+    out["two_process_steps_per_s"] = out[f"{best}_2"]
+    out["scaling"] = out[f"{best}_scaling"]
+    return out
 
 
 def video_fps(width: int, height: int, frames: int) -> float:
@@ -146,18 +214,26 @@ def video_fps(width: int, height: int, frames: int) -> float:
 
 
 def peak_memory_mb() -> dict[str, float]:
-    """Return the peak resident memory (MB) of a fresh process before and after one env runs."""
+    """Return the peak resident memory (MB) of a fresh process before and after one env runs.
+
+    Read from /proc/self/status's VmHWM, the peak of this process image only: ``ru_maxrss``
+    keeps the peak of the process before ``exec``, i.e. of this (much larger) runner.
+    """
     code = (
-        "import resource, numpy as np, gymnasium as gym, mujoco, zoe_env\n"
-        "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "import numpy as np, gymnasium as gym, mujoco, zoe_env\n"
+        "def hwm():\n"
+        "    for line in open('/proc/self/status'):\n"
+        "        if line.startswith('VmHWM:'):\n"
+        "            return float(line.split()[1])\n"
+        "base = hwm()\n"
         "env = gym.make('ZoeRough-v0'); env.reset(seed=0)\n"
         "for _ in range(200): env.step(np.zeros(4, dtype=np.float32))\n"
-        "print(base, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        "print(base, hwm())\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout.split()
-    base, peak = (float(v) / 1024.0 for v in out)  # ru_maxrss is in KiB on Linux
+    base, peak = (float(v) / 1024.0 for v in out)  # VmHWM is in KiB
     return {"imports_mb": base, "peak_mb": peak, "env_mb": peak - base}
 
 
@@ -292,8 +368,11 @@ def table(res: dict[str, Any]) -> str:
     lines.append("reset (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in res["reset_ms"].items()))
     v = res["vector_scaling"]
     lines.append(
-        f"AsyncVectorEnv: 1 process {v['one_process_steps_per_s']:.0f} steps/s, "
-        f"2 processes {v['two_process_steps_per_s']:.0f} steps/s, scaling {v['scaling']:.2f}x"
+        f"2-process scaling: raw physics (the cores' ceiling) {v['raw_physics_scaling']:.2f}x, "
+        f"AsyncVectorEnv {v['async_vector_env_scaling']:.2f}x "
+        f"({v['async_vector_env_1']:.0f} -> {v['async_vector_env_2']:.0f} steps/s), "
+        f"SubprocVecEnv {v['subproc_vec_env_scaling']:.2f}x "
+        f"({v['subproc_vec_env_1']:.0f} -> {v['subproc_vec_env_2']:.0f} steps/s)"
     )
     lines.append(f"offscreen video 480x480 (step + render): {res['video_fps_480']:.1f} frames/s")
     mem = res["memory"]

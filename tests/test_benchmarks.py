@@ -24,3 +24,8 @@ def test_benchmark_runner_quick(tmp_path):
     assert set(res["raw_and_env_per_preset"]) >= {"rough", "flat", "ramp_left"}
     assert res["ant_v5"]["raw_mj_step_per_s"] > 0 and res["algorithm1_us"] > 0
     assert {f["name"] for f in res["floors"]} and "floors:" in done.stdout
+    scaling = res["vector_scaling"]
+    for key in ("raw_physics_scaling", "async_vector_env_scaling", "subproc_vec_env_scaling"):
+        assert scaling[key] > 0
+    rough = res["raw_and_env_per_preset"]["rough"]
+    assert rough["raw_real_time_factor"] > 0 and rough["real_time_factor"] > 0
