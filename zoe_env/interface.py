@@ -77,7 +77,13 @@ _LOW = np.concatenate([np.full(f.size, f.low) for f in OBS_FIELDS])
 _HIGH = np.concatenate([np.full(f.size, f.high) for f in OBS_FIELDS])
 _ANGLES = ("roll", "yaw", "heading_error")
 _ANGLE_INDICES = tuple(_SLICES[name].start for name in _ANGLES)  # each a size-1 field
-_LOW_LIST, _HIGH_LIST = _LOW.tolist(), _HIGH.tolist()
+# the order observation() writes its values in; it must be OBS_FIELDS' order
+_FAST_ORDER = (
+    "roll", "pitch", "yaw", "body_rates", "steer", "axle_roll", "wheel_rates",
+    "command_speed", "command_curvature", "heading_error", "cross_track_error", "dh_robot",
+)  # fmt: skip
+if tuple(f.name for f in OBS_FIELDS) != _FAST_ORDER:  # pragma: no cover - a contract edit
+    raise ImportError("interface.observation() writes fields in _FAST_ORDER: update it with OBS_FIELDS")
 
 
 @dataclass(frozen=True)
@@ -117,6 +123,32 @@ def action_space() -> spaces.Box:
 
 def observation(state: RoverState, task: TaskSignals) -> FloatArray:
     """Return the observation vector of ``state`` and ``task``, wrapped and clipped to its bounds."""
+    # plain floats in OBS_FIELDS order (_FAST_ORDER pins it), one array at the end: on 18 values
+    # numpy's per-call cost would dominate the env step
+    flat = [
+        state.roll,
+        state.pitch,
+        state.yaw,
+        *state.body_rates,
+        state.steer_front,
+        state.steer_rear,
+        state.axle_roll,
+        *state.wheel_rates,
+        task.speed,
+        task.curvature,
+        task.heading_error,
+        task.cross_track_error,
+        state.dh_robot,
+    ]
+    if len(flat) != OBS_SIZE or not math.isfinite(sum(flat)):
+        _check_fields(state, task)  # raises, naming the field, unless a finite sum overflowed
+    for i in _ANGLE_INDICES:  # wrapped to [-π, π), as task.wrap_angle
+        flat[i] = (flat[i] + math.pi) % (2.0 * math.pi) - math.pi
+    obs = np.array(flat, dtype=np.float64)
+    return np.clip(obs, _LOW, _HIGH, out=obs)
+
+
+def _check_fields(state: RoverState, task: TaskSignals) -> None:
     values = {
         "roll": (state.roll,),
         "pitch": (state.pitch,),
@@ -131,19 +163,12 @@ def observation(state: RoverState, task: TaskSignals) -> FloatArray:
         "cross_track_error": (task.cross_track_error,),
         "dh_robot": (state.dh_robot,),
     }
-    # plain floats, one array at the end: on 18 values numpy's per-call cost would dominate
-    flat: list[float] = []
     for f in OBS_FIELDS:
-        v = values[f.name]
-        if len(v) != f.size:
-            raise ValueError(f"observation field {f.name} needs {f.size} values, got {len(v)}")
-        flat.extend(float(x) for x in v)
-    if not all(math.isfinite(x) for x in flat):
-        bad = [f.name for f in OBS_FIELDS if not all(math.isfinite(float(x)) for x in values[f.name])]
+        if len(values[f.name]) != f.size:
+            raise ValueError(f"observation field {f.name} needs {f.size} values, got {len(values[f.name])}")
+    bad = [f.name for f in OBS_FIELDS if not all(math.isfinite(float(x)) for x in values[f.name])]
+    if bad:
         raise ValueError(f"non-finite sensor values in observation fields {bad}")
-    for i in _ANGLE_INDICES:  # wrapped to [-π, π), as task.wrap_angle
-        flat[i] = (flat[i] + math.pi) % (2.0 * math.pi) - math.pi
-    return np.array([min(max(x, lo), hi) for x, lo, hi in zip(flat, _LOW_LIST, _HIGH_LIST, strict=True)])
 
 
 def read_observation(obs: ArrayLike) -> dict[str, Any]:
