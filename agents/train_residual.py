@@ -99,7 +99,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return args
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any], scale: float) -> Any:
+def make_env(env_id: str, env_kwargs: dict[str, Any], scale: float, correction_cost: float = 0.0) -> Any:
     """Return one env: the registered id, randomised by ``env_kwargs``, a residual on Kinematic3D."""
     import gymnasium as gym
 
@@ -109,7 +109,9 @@ def make_env(env_id: str, env_kwargs: dict[str, Any], scale: float) -> Any:
 
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in env_kwargs.items()}
     env = gym.make(env_id, **kwargs)
-    return ResidualAction(env, Kinematic3D.for_env(env.unwrapped), scale=scale)
+    return ResidualAction(
+        env, Kinematic3D.for_env(env.unwrapped), scale=scale, correction_cost=correction_cost
+    )
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -125,6 +127,7 @@ def main(argv: list[str] | None = None) -> str:
     hp.pop("n_timesteps", None)
     n_envs = int(hp.pop("n_envs", 1))
     scale = float(hp.pop("residual_scale", 0.1))
+    correction_cost = float(hp.pop("correction_cost", 0.0))  # ResidualAction's, per unit² of correction
     env_kwargs = dict(hp.pop("env_kwargs", {}))
     # env i of n_envs gets env_kwargs updated by variant i mod len(variants) (e.g. straight
     # paths on one terrain, arcs on another); the validation env runs each variant once
@@ -144,6 +147,7 @@ def main(argv: list[str] | None = None) -> str:
                 "timesteps": total,
                 "n_envs": n_envs,
                 "residual_scale": scale,
+                "correction_cost": correction_cost,
                 "normalize_obs": normalize,
                 "env_kwargs": env_kwargs,
                 "env_variants": variants,
@@ -154,7 +158,12 @@ def main(argv: list[str] | None = None) -> str:
 
     def env_fn(i: int, monitor: str | None) -> Any:
         kwargs = {**env_kwargs, **variants[i % len(variants)]}
-        return lambda: Monitor(make_env(args.env_id, kwargs, scale), filename=monitor and f"{monitor}/{i}")
+
+        def make() -> Any:
+            env = make_env(args.env_id, kwargs, scale, correction_cost)
+            return Monitor(env, filename=monitor and f"{monitor}/{i}")
+
+        return make
 
     (run / "monitor").mkdir(exist_ok=True)
     train_env = DummyVecEnv([env_fn(i, str(run / "monitor")) for i in range(n_envs)])

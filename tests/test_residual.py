@@ -53,6 +53,22 @@ def test_residual_adds_the_scaled_correction_and_clips():
         ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), scale=0.0)
 
 
+def test_correction_cost_charges_the_residual_only():
+    plain = ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), scale=0.2)
+    charged = ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), scale=0.2, correction_cost=3.0)
+    plain.reset(seed=0)
+    charged.reset(seed=0)
+    for correction in (np.zeros(4), np.array([0.5, -0.5, -0.5, 0.5]), np.array([1.0, 0.0, 0.0, -1.0])):
+        action = correction.astype(np.float32)
+        _, r0, *_, info0 = plain.step(action)
+        _, r1, *_, info1 = charged.step(action)
+        expected = -3.0 * float(np.sum((0.2 * correction) ** 2))
+        assert r1 - r0 == pytest.approx(expected, abs=1e-12)
+        assert info1["reward_correction"] == pytest.approx(expected) and "reward_correction" not in info0
+    with pytest.raises(ValueError, match="correction_cost"):
+        ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), correction_cost=-1.0)
+
+
 def test_training_smoke_produces_a_loadable_model(tmp_path):
     cmd = [
         sys.executable,

@@ -34,14 +34,25 @@ class ResidualAction(
     it sees the env's own observation and keeps its state across steps (reset at episode start).
     With ``append_base_action`` the agent's observation is the env's plus the base action (4 more
     values in [-1, 1]). With a zero agent action the env behaves exactly as under the base policy.
+    ``correction_cost`` > 0 subtracts ``correction_cost x |scale x agent action|²`` from each reward
+    (reported as ``info["reward_correction"]``): the residual then pays for every departure from
+    its base, and stays near zero where the base is already right.
     """
 
     def __init__(
-        self, env: gym.Env[Any, Any], base_policy: Any, scale: float = 0.1, append_base_action: bool = True
+        self,
+        env: gym.Env[Any, Any],
+        base_policy: Any,
+        scale: float = 0.1,
+        append_base_action: bool = True,
+        correction_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be a finite number > 0, got {scale!r}")
+        if not (np.isfinite(correction_cost) and correction_cost >= 0):
+            raise ValueError(f"correction_cost must be a finite number >= 0, got {correction_cost!r}")
+        self.correction_cost = float(correction_cost)
         if not hasattr(base_policy, "predict"):
             raise TypeError("base_policy needs a predict(obs, state, episode_start, deterministic) method")
         self.base_policy = base_policy
@@ -83,5 +94,9 @@ class ResidualAction(
         combined = residual_action(self._base, correction, self.scale)
         obs, reward, terminated, truncated, info = self.env.step(combined)
         info["base_action"] = self._base.copy()
+        if self.correction_cost > 0.0:
+            cost = -self.correction_cost * float(np.sum((self.scale * correction.astype(np.float64)) ** 2))
+            info["reward_correction"] = cost
+            reward = float(reward) + cost
         self._base = self._base_action(obs, False)
         return self._observe(obs), reward, terminated, truncated, info
