@@ -109,11 +109,16 @@ class _Base:
             size = interface.OBS_SIZE
             raise ValueError(f"observation must have shape ({size},) or (n, {size}), got {obs.shape}")
         n = batch.shape[0]
-        starts = np.zeros(n, dtype=bool) if episode_start is None else np.asarray(episode_start, dtype=bool)
-        starts = np.broadcast_to(starts.reshape(-1), (n,))
+        if episode_start is None:
+            starts = [False] * n
+        else:
+            flags = np.asarray(episode_start, dtype=bool).reshape(-1).tolist()
+            if len(flags) not in (1, n):
+                raise ValueError(f"episode_start must hold 1 or {n} flags, got {len(flags)}")
+            starts = flags * n if len(flags) == 1 else flags
         if len(self._states) != n:
             self._states = [self._new_state() for _ in range(n)]
-            starts = np.ones(n, dtype=bool)
+            starts = [True] * n
         actions = np.empty((n, 4), dtype=np.float32)
         for i in range(n):
             if starts[i]:

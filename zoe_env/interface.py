@@ -224,6 +224,7 @@ def wheel_rates_to_action(rates: ArrayLike, geometry: RoverGeometry = ZOE) -> Fl
     arr = np.asarray(rates, dtype=np.float64)
     if arr.shape[-1:] != (4,):
         raise ValueError(f"rates must end in a dimension of 4 (FL, FR, RL, RR), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"rates must be finite, got {arr.tolist()}")
-    return np.asarray(np.clip(arr / geometry.wheel_rate_limit, -1.0, 1.0))
+    scaled = arr / geometry.wheel_rate_limit
+    return np.clip(scaled, -1.0, 1.0, out=scaled)
