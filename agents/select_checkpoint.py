@@ -18,7 +18,7 @@ import statistics
 import tempfile
 from pathlib import Path
 
-# the suite's randomised scenario and its nominal rough scenario, on tuning seeds
+# the suite's randomised scenario and its nominal rough scenario (the paper's), on tuning seeds
 DEFAULT_SCENARIOS = ("rough_randomised", "rough")
 NORMALIZATION_FILE = "vecnormalize.pkl"
 
@@ -51,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scale", type=float, default=0.1, help="the run's residual_scale")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS))
     p.add_argument("--seeds", default="100000-100019", help="tuning-range seeds, A-B")
+    p.add_argument(
+        "--last", type=int, default=None, help="score only the last N checkpoints (and best, final)"
+    )
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--out", type=Path, default=None, help="copy the winner here (model.zip + statistics)")
     args = p.parse_args(argv)
@@ -66,6 +69,9 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("select_checkpoint: --seeds must lie in the tuning range (100000-199999)")
     suite = load_suite()
     found = candidates(args.run)
+    if args.last is not None:
+        steps = [k for k in found if k.endswith(" steps")]
+        found = {k: v for k, v in found.items() if k not in steps[: -args.last]}
     if not found:
         raise SystemExit(f"select_checkpoint: no checkpoints under {args.run}")
     scores: dict[str, float] = {}
@@ -80,10 +86,19 @@ def main(argv: list[str] | None = None) -> int:
             sub = parse_submission(f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}")
             evaluate([sub], suite, store, args.scenarios, dict.fromkeys(args.scenarios, seeds), args.workers)
             rows = store.rows(suite.version, {sub.name: sub.code_hash})
-            # an episode without a final heading (the policy failed) counts as the worst, 180 deg
-            finals = [r["final_heading_error_deg"] for r in rows]
-            scores[label] = statistics.fmean(180.0 if v is None else abs(v) for v in finals)
-            print(f"{label:<22} mean |final heading error| {scores[label]:.3f} deg over {len(rows)} episodes")
+            # an episode without a final heading (the policy failed) counts as the worst, 180 deg;
+            # the score is the mean over scenarios of each one's mean, as the leaderboard ranks
+            per = {
+                sc: statistics.fmean(
+                    180.0 if r["final_heading_error_deg"] is None else abs(r["final_heading_error_deg"])
+                    for r in rows
+                    if r["scenario"] == sc
+                )
+                for sc in args.scenarios
+            }
+            scores[label] = statistics.fmean(per.values())
+            cells = "  ".join(f"{sc} {v:.3f}" for sc, v in per.items())
+            print(f"{label:<22} {scores[label]:.3f} deg  ({cells})", flush=True)
         store.close()
     winner = min(scores, key=scores.__getitem__)
     print(f"winner: {winner} ({scores[winner]:.3f} deg)")
