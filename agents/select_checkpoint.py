@@ -26,12 +26,14 @@ NORMALIZATION_FILE = "vecnormalize.pkl"
 def candidates(run: Path) -> dict[str, tuple[Path, Path | None]]:
     """Return {label: (model.zip, vecnormalize.pkl or None)} of a run's checkpoints and best model."""
     out: dict[str, tuple[Path, Path | None]] = {}
-    for zip_path in sorted((run / "checkpoints").glob("rl_model_*_steps.zip")):
-        steps = re.search(r"_(\d+)_steps", zip_path.name)
-        if steps is None:
-            continue
-        stats = zip_path.with_name(f"rl_model_vecnormalize_{steps.group(1)}_steps.pkl")
-        out[f"{int(steps.group(1)):>7d} steps"] = (zip_path, stats if stats.is_file() else None)
+    numbered = []
+    for zip_path in (run / "checkpoints").glob("rl_model_*_steps.zip"):
+        steps = re.fullmatch(r"rl_model_(\d+)_steps\.zip", zip_path.name)
+        if steps is not None:
+            numbered.append((int(steps.group(1)), zip_path))
+    for steps, zip_path in sorted(numbered):  # by step count, not by name
+        stats = zip_path.with_name(f"rl_model_vecnormalize_{steps}_steps.pkl")
+        out[f"{steps:>7d} steps"] = (zip_path, stats if stats.is_file() else None)
     best = run / "best" / "best_model.zip"
     if best.is_file():
         stats = best.with_name(NORMALIZATION_FILE)

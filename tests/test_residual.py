@@ -121,3 +121,29 @@ def test_training_smoke_produces_a_loadable_model(tmp_path):
     )
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "resuming from" in resumed.stdout and "at 200 steps" in resumed.stdout
+
+
+def test_select_checkpoint_pairs_each_model_with_its_statistics(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "select_checkpoint", ROOT / "agents" / "select_checkpoint.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "best").mkdir()
+    for steps in (5000, 10000):
+        (run / "checkpoints" / f"rl_model_{steps}_steps.zip").write_bytes(b"z")
+    (run / "checkpoints" / "rl_model_vecnormalize_10000_steps.pkl").write_bytes(b"s")
+    (run / "checkpoints" / "rl_model_replay_buffer_10000_steps.pkl").write_bytes(b"b")
+    (run / "best" / "best_model.zip").write_bytes(b"z")
+    (run / "best" / "vecnormalize.pkl").write_bytes(b"s")
+    found = module.candidates(run)
+    assert list(found) == ["   5000 steps", "  10000 steps", "best (EvalCallback)"]
+    assert found["   5000 steps"][1] is None
+    assert found["  10000 steps"][1].name == "rl_model_vecnormalize_10000_steps.pkl"
+    assert found["best (EvalCallback)"][1] == run / "best" / "vecnormalize.pkl"
+    with pytest.raises(SystemExit, match="tuning range"):
+        module.main([str(run), "--seeds", "1000000-1000003"])
