@@ -12,6 +12,7 @@ evaluation seeds, and copies the winner with its normalisation statistics to ``-
 from __future__ import annotations
 
 import argparse
+import csv
 import re
 import shutil
 import statistics
@@ -77,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     if not found:
         raise SystemExit(f"select_checkpoint: no checkpoints under {args.run}")
     scores: dict[str, float] = {}
+    per_scenario: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         store = Store(str(Path(tmp) / "selection.db"))
         for label, (model, stats) in found.items():
@@ -99,9 +101,19 @@ def main(argv: list[str] | None = None) -> int:
                 for sc in args.scenarios
             }
             scores[label] = statistics.fmean(per.values())
+            per_scenario[label] = list(per.values())
             cells = "  ".join(f"{sc} {v:.3f}" for sc, v in per.items())
             print(f"{label:<22} {scores[label]:.3f} deg  ({cells})", flush=True)
         store.close()
+    # the selection beside the run, for agents/plot_learning_curve.py
+    with (args.run / "selection.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["candidate", "steps", "score_deg", *args.scenarios])
+        for label, score in scores.items():
+            steps = label.split()[0] if label.endswith(" steps") else ""
+            writer.writerow(
+                [label.strip(), steps, f"{score:.4f}", *(f"{v:.4f}" for v in per_scenario[label])]
+            )
     winner = min(scores, key=scores.__getitem__)
     print(f"winner: {winner} ({scores[winner]:.3f} deg)")
     if args.out is not None:
