@@ -52,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run", type=Path, help="a training run folder (agents/runs/<name>)")
     p.add_argument("--algo", default="SAC")
     p.add_argument("--scale", type=float, default=0.1, help="the run's residual_scale")
+    p.add_argument("--mode", default="add", help="the run's residual_mode (add or mul)")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS))
     p.add_argument("--seeds", default="100000-100019", help="tuning-range seeds, A-B")
     p.add_argument(
@@ -87,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
             shutil.copy(model, folder / "model.zip")
             if stats is not None:
                 shutil.copy(stats, folder / NORMALIZATION_FILE)
-            sub = parse_submission(f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}")
+            spec = f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}:{args.mode}"
+            sub = parse_submission(spec)
             evaluate([sub], suite, store, args.scenarios, dict.fromkeys(args.scenarios, seeds), args.workers)
             rows = store.rows(suite.version, {sub.name: sub.code_hash})
             # an episode without a final heading (the policy failed) counts as the worst, 180 deg;

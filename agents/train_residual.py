@@ -99,7 +99,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return args
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any], scale: float, correction_cost: float = 0.0) -> Any:
+def make_env(
+    env_id: str, env_kwargs: dict[str, Any], scale: float, correction_cost: float = 0.0, mode: str = "add"
+) -> Any:
     """Return one env: the registered id, randomised by ``env_kwargs``, a residual on Kinematic3D."""
     import gymnasium as gym
 
@@ -110,7 +112,7 @@ def make_env(env_id: str, env_kwargs: dict[str, Any], scale: float, correction_c
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in env_kwargs.items()}
     env = gym.make(env_id, **kwargs)
     return ResidualAction(
-        env, Kinematic3D.for_env(env.unwrapped), scale=scale, correction_cost=correction_cost
+        env, Kinematic3D.for_env(env.unwrapped), scale=scale, correction_cost=correction_cost, mode=mode
     )
 
 
@@ -128,6 +130,7 @@ def main(argv: list[str] | None = None) -> str:
     n_envs = int(hp.pop("n_envs", 1))
     scale = float(hp.pop("residual_scale", 0.1))
     correction_cost = float(hp.pop("correction_cost", 0.0))  # ResidualAction's, per unit² of correction
+    mode = str(hp.pop("residual_mode", "add"))  # zoe_env.wrappers.RESIDUAL_MODES
     env_kwargs = dict(hp.pop("env_kwargs", {}))
     # env i of n_envs gets env_kwargs updated by variant i mod len(variants) (e.g. straight
     # paths on one terrain, arcs on another); the validation env runs each variant once
@@ -148,6 +151,7 @@ def main(argv: list[str] | None = None) -> str:
                 "n_envs": n_envs,
                 "residual_scale": scale,
                 "correction_cost": correction_cost,
+                "residual_mode": mode,
                 "normalize_obs": normalize,
                 "env_kwargs": env_kwargs,
                 "env_variants": variants,
@@ -160,7 +164,7 @@ def main(argv: list[str] | None = None) -> str:
         kwargs = {**env_kwargs, **variants[i % len(variants)]}
 
         def make() -> Any:
-            env = make_env(args.env_id, kwargs, scale, correction_cost)
+            env = make_env(args.env_id, kwargs, scale, correction_cost, mode)
             return Monitor(env, filename=monitor and f"{monitor}/{i}")
 
         return make

@@ -147,3 +147,35 @@ def test_select_checkpoint_pairs_each_model_with_its_statistics(tmp_path):
     assert found["best (EvalCallback)"][1] == run / "best" / "vecnormalize.pkl"
     with pytest.raises(SystemExit, match="tuning range"):
         module.main([str(run), "--seeds", "1000000-1000003"])
+
+
+def test_multiplicative_residual_scales_each_wheel_and_keeps_a_zero_base_at_rest():
+    from zoe_env.wrappers import residual_action
+
+    base = np.array([0.4, 0.4, -0.2, 0.0], dtype=np.float32)
+    correction = np.array([1.0, -1.0, 0.5, 1.0], dtype=np.float32)
+    out = residual_action(base, correction, 0.25, "mul")
+    np.testing.assert_allclose(out, base * (1 + 0.25 * correction), rtol=1e-6)
+    assert out[3] == 0.0  # a wheel the base holds still stays still
+    assert residual_action(base, np.zeros(4), 0.25, "mul").tobytes() == base.tobytes()
+    np.testing.assert_allclose(
+        residual_action(base, correction, 0.25), np.clip(base + 0.25 * correction, -1, 1)
+    )
+    with pytest.raises(ValueError, match="mode"):
+        residual_action(base, correction, 0.25, "pow")
+    with pytest.raises(ValueError, match="mode"):
+        ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), mode="pow")
+
+
+def test_residual_specs_name_a_bad_scale_or_mode(tmp_path):
+    from zoe_env.leaderboard.submission import parse_submission
+
+    model = tmp_path / "m.zip"
+    model.write_bytes(b"not read here")
+    parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul")
+    with pytest.raises(ValueError, match="MODE"):
+        parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:pow")
+    with pytest.raises(ValueError, match="SCALE"):
+        parse_submission(f"residual:kinematic3d:SAC:{model}:big")
+    with pytest.raises(ValueError, match="SCALE"):
+        parse_submission(f"residual:kinematic3d:SAC:{model}:-1")

@@ -8,27 +8,41 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ResidualAction", "residual_action"]
+__all__ = ["RESIDUAL_MODES", "ResidualAction", "residual_action"]
+
+# how a correction combines with the base action:
+#   "add": base + scale x correction: a fixed authority, the same at every speed
+#   "mul": base x (1 + scale x correction): each wheel's rate scaled by up to ±scale, so the
+#          authority follows the base's speed (a turn needs a wheel-speed *ratio*: at 0.15 m/s on
+#          the paper's ramp an additive 0.1 is as large as the whole command), and a rover the base
+#          holds at rest stays at rest
+RESIDUAL_MODES = ("add", "mul")
 
 
-def residual_action(base: Any, correction: Any, scale: float) -> NDArray[np.float32]:
-    """Return ``clip(base + scale * correction, -1, 1)`` in float32, as trained and as scored.
+def residual_action(base: Any, correction: Any, scale: float, mode: str = "add") -> NDArray[np.float32]:
+    """Return the base action corrected by ``mode`` (see ``RESIDUAL_MODES``), clipped to [-1, 1], in float32.
 
-    A zero correction returns the base action itself, bit for bit (``-0.0`` included), so that a
-    zero residual drives exactly as its base policy.
+    The same function runs in training (:class:`ResidualAction`) and on the leaderboard. A zero
+    correction returns the base action itself, bit for bit (``-0.0`` included), so that a zero
+    residual drives exactly as its base policy.
     """
+    if mode not in RESIDUAL_MODES:
+        raise ValueError(f"mode must be one of {RESIDUAL_MODES}, got {mode!r}")
     b: NDArray[np.float32] = np.asarray(base, dtype=np.float32)
     c: NDArray[np.float32] = np.asarray(correction, dtype=np.float32)
     if not np.any(c != 0.0):
         return b
-    out: NDArray[np.float32] = np.clip(b + np.float32(scale) * c, -1.0, 1.0).astype(np.float32)
+    scaled = np.float32(scale) * c
+    combined = b + scaled if mode == "add" else b * (np.float32(1.0) + scaled)
+    out: NDArray[np.float32] = np.clip(combined, -1.0, 1.0).astype(np.float32)
     return out
 
 
 class ResidualAction(
     gym.Wrapper[NDArray[np.float64], NDArray[np.float32], NDArray[np.float64], NDArray[np.float32]]
 ):
-    """Apply ``action = clip(base(obs) + scale * agent_action, -1, 1)``.
+    """Apply ``action = clip(base(obs) + scale * agent_action, -1, 1)`` (``mode="add"``), or
+    ``clip(base(obs) * (1 + scale * agent_action), -1, 1)`` (``mode="mul"``; see ``RESIDUAL_MODES``).
 
     ``base_policy`` is anything with SB3's ``predict`` (e.g. :class:`zoe_env.controllers.Kinematic3D`);
     it sees the env's own observation and keeps its state across steps (reset at episode start).
@@ -46,8 +60,12 @@ class ResidualAction(
         scale: float = 0.1,
         append_base_action: bool = True,
         correction_cost: float = 0.0,
+        mode: str = "add",
     ) -> None:
         super().__init__(env)
+        if mode not in RESIDUAL_MODES:
+            raise ValueError(f"mode must be one of {RESIDUAL_MODES}, got {mode!r}")
+        self.mode = mode
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be a finite number > 0, got {scale!r}")
         if not (np.isfinite(correction_cost) and correction_cost >= 0):
@@ -91,7 +109,7 @@ class ResidualAction(
             raise ValueError(f"the residual action must have shape (4,), got {correction.shape}")
         if not np.all(np.isfinite(correction)):
             raise ValueError(f"the residual action must be finite, got {correction.tolist()}")
-        combined = residual_action(self._base, correction, self.scale)
+        combined = residual_action(self._base, correction, self.scale, self.mode)
         obs, reward, terminated, truncated, info = self.env.step(combined)
         info["base_action"] = self._base.copy()
         if self.correction_cost > 0.0:

@@ -7,7 +7,8 @@ A submission is one of:
   stable-baselines3's ``predict(obs, state, episode_start, deterministic)``;
 * a stable-baselines3 model: ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:agents/ppo.zip``);
 * a residual model on top of a named base controller:
-  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE]`` (scale of the correction, default 0.1).
+  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE[:MODE]]`` (scale of the correction, default
+  0.1; MODE ``add`` (default) or ``mul``, as in :data:`zoe_env.wrappers.RESIDUAL_MODES`).
 
 A model trained on normalised observations (SB3's ``VecNormalize``) carries its statistics in
 a ``vecnormalize.pkl`` beside the ``.zip``; it is loaded with the model and part of its hash.
@@ -85,16 +86,15 @@ def parse_submission(spec: str) -> Submission:
     base = package_hash()
     if spec.startswith("residual:"):
         parts = spec.split(":")
-        if len(parts) not in (4, 5) or parts[1] not in _BASES:
+        if len(parts) not in (4, 5, 6) or parts[1] not in _BASES:
             raise ValueError(
-                f"a residual submission is residual:BASE:ALGO:PATH.zip[:SCALE] with BASE in "
+                f"a residual submission is residual:BASE:ALGO:PATH.zip[:SCALE[:MODE]] with BASE in "
                 f"{sorted(_BASES)}, got {spec!r}"
             )
         path = Path(parts[3])
         if not path.is_file():
             raise ValueError(f"SB3 model file not found: {path}")
-        if len(parts) == 5:
-            float(parts[4])  # the scale must be a number
+        _residual_options(parts)  # the scale must be a number, the mode a known one
         digest = hashlib.sha256(_model_bytes(path) + spec.encode() + base.encode()).hexdigest()
         return Submission(f"residual_{parts[1]}:{path.stem}", spec, digest[:16])
     if spec.startswith("sb3:"):
@@ -123,6 +123,22 @@ _BASES = {"kinematic2d": "Kinematic2D", "kinematic3d": "Kinematic3D"}
 NORMALIZATION_FILE = "vecnormalize.pkl"  # agents/train_residual.py saves it beside each model
 
 
+def _residual_options(parts: list[str]) -> tuple[float, str]:
+    """Return (scale, mode) of a split residual spec; raise ValueError naming a bad one."""
+    from zoe_env.wrappers import RESIDUAL_MODES
+
+    try:
+        scale = float(parts[4]) if len(parts) >= 5 else 0.1
+    except ValueError:
+        raise ValueError(f"a residual submission's SCALE must be a number, got {parts[4]!r}") from None
+    if not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"a residual submission's SCALE must be a finite number > 0, got {parts[4]!r}")
+    mode = parts[5] if len(parts) == 6 else "add"
+    if mode not in RESIDUAL_MODES:
+        raise ValueError(f"a residual submission's MODE must be one of {RESIDUAL_MODES}, got {mode!r}")
+    return scale, mode
+
+
 def _model_bytes(path: Path) -> bytes:
     """Return the bytes a model's results depend on: the .zip and its normalisation statistics."""
     stats = path.with_name(NORMALIZATION_FILE)
@@ -136,8 +152,8 @@ class ResidualPolicy:
     space is 4 wider), the base action is appended here too.
     """
 
-    def __init__(self, base: Any, model: Any, scale: float) -> None:
-        self.base, self.model, self.scale = base, model, scale
+    def __init__(self, base: Any, model: Any, scale: float, mode: str = "add") -> None:
+        self.base, self.model, self.scale, self.mode = base, model, scale, mode
         from zoe_env import interface
 
         self.append_base = model.observation_space.shape[0] == interface.OBS_SIZE + 4
@@ -150,7 +166,7 @@ class ResidualPolicy:
         correction, _ = self.model.predict(agent_obs, deterministic=True)
         from zoe_env.wrappers import residual_action
 
-        return residual_action(base, correction, self.scale), None
+        return residual_action(base, correction, self.scale, self.mode), None
 
 
 class NormalizedModel:
@@ -196,8 +212,8 @@ def _load_policy(spec: str) -> Any:
     if spec.startswith("residual:"):
         parts = spec.split(":")
         base = getattr(controllers, _BASES[parts[1]])(dt=0.05)
-        scale = float(parts[4]) if len(parts) == 5 else 0.1
-        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), scale)
+        scale, mode = _residual_options(parts)
+        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), scale, mode)
     if spec.startswith("sb3:"):
         _, algo, path = spec.split(":", 2)
         return _load_sb3(algo, path)
