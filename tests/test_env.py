@@ -238,6 +238,23 @@ def test_command_ranges_draw_a_command_per_reset_without_changing_the_terrain():
     assert float(first["command_speed"]) == speed and float(first["command_curvature"]) == curvature
 
 
+def test_info_truth_off_drops_the_truth_and_changes_nothing_else():
+    full, slim = ZoeEnv(terrain="rough"), ZoeEnv(terrain="rough", info_truth=False)
+    a, info_a = full.reset(seed=4)
+    b, info_b = slim.reset(seed=4)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(30, 4)).astype(np.float32)
+    for action in actions:
+        a, ra, *_, info_a = full.step(action)
+        b, rb, *_, info_b = slim.step(action)
+        assert a.tobytes() == b.tobytes() and ra == rb
+    assert "wheel_slip" in info_a and "contact_normal_force" in info_a
+    assert set(info_b) == set(info_a) - {
+        "position", "yaw", "wheel_slip", "slip_valid", "terrain_under_wheels", "wheel_centres",
+        "wheel_power", "contact_normal_force", "body_contact",
+    }  # fmt: skip
+    assert info_b["heading_error"] == info_a["heading_error"] and "reward_heading" in info_b
+
+
 def test_latency_delays_the_observation():
     plain, late = ZoeEnv(terrain="flat"), ZoeEnv(terrain="flat", latency_steps=3)
     plain.reset(seed=0)

@@ -87,6 +87,9 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
     | `speed_range` | `None` | (low, high) commanded speed, m/s, drawn per reset (replaces `speed`) |
     | `curvature_range` | `None` | (low, high) commanded curvature 1/R̃, 1/m, drawn per reset (replaces |
     | | | `turn_radius`); for training policies that generalise over commands |
+    | `info_truth` | `True` | privileged truth in `info` (pose, slip, contacts, terrain under the wheels); |
+    | | | `False` keeps the reward terms and path errors only: a cheaper step, and much less |
+    | | | for a vector env to pickle and merge (2-process scaling 1.58× → 1.86× here) |
     | `reject_invalid_actions` | `False` | NaN/inf actions hold the last command, reported in |
     | | | `info["action_rejected"]`, instead of raising `ValueError` |
     | `dh_robot_source` | `"truth"` | Δh_robot in the observation: `"truth"` (the sim's) or `"roll"` |
@@ -117,6 +120,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         mass_range: tuple[float, float] | None = None,
         speed_range: tuple[float, float] | None = None,
         curvature_range: tuple[float, float] | None = None,
+        info_truth: bool = True,
         reject_invalid_actions: bool = False,
         dh_robot_source: str = "truth",
         render_mode: str | None = None,
@@ -165,6 +169,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         self.speed_range = _range("speed_range", speed_range, high_bound=ZOE.wheel_speed_limit)  # m/s
         # |1/R̃| <= 2/L: the steer limit, as for turn_radius
         self.curvature_range = _range("curvature_range", curvature_range, -2.0 / ZOE.length, 2.0 / ZOE.length)
+        self.info_truth = bool(info_truth)
         self.reject_invalid_actions = bool(reject_invalid_actions)
         if dh_robot_source not in ("truth", "roll"):
             raise ValueError(f"dh_robot_source must be 'truth' or 'roll', got {dh_robot_source!r}")
@@ -362,13 +367,19 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
     def _info(
         self, state: interface.RoverState, errors: PathErrors, terms: dict[str, float], clipped: bool
     ) -> dict[str, Any]:
-        truth = self.sim.truth(state)
-        return {
+        info = {
             **terms,
             "progress": errors.progress,
             "heading_error": errors.heading_error,
             "cross_track_error": errors.cross_track,
             "time": self._steps * self.dt,
+            "action_clipped": clipped,
+        }
+        if not self.info_truth:
+            return info
+        truth = self.sim.truth(state)
+        return {
+            **info,
             "position": truth.position,
             "yaw": truth.yaw,
             "wheel_slip": truth.wheel_slip,
@@ -378,7 +389,6 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
             "wheel_power": truth.wheel_power,
             "contact_normal_force": truth.contact_normal_force,
             "body_contact": truth.body_contact,
-            "action_clipped": clipped,
         }
 
 
