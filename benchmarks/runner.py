@@ -160,7 +160,9 @@ def _vector_rate(make: Callable[[int], Any], n: int, steps: int) -> float:
     return rate
 
 
-def vector_scaling(env_id: str, seconds: float) -> dict[str, Any]:
+def vector_scaling(
+    env_id: str, seconds: float, env_kwargs: dict[str, Any] | None = None, raw: bool = True
+) -> dict[str, Any]:
     """Return steps/s of 1 and 2 processes: raw physics (the ceiling), AsyncVectorEnv, SubprocVecEnv.
 
     The raw ceiling runs the bare mj_step loop in 1 and then 2 concurrent processes: no env, no
@@ -170,21 +172,23 @@ def vector_scaling(env_id: str, seconds: float) -> dict[str, Any]:
 
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    out: dict[str, Any] = {}
-    ctx = mp.get_context("fork")
-    for n in (1, 2):
-        with ctx.Pool(n) as pool:
-            out[f"raw_physics_{n}"] = sum(pool.map(_raw_physics_worker, [seconds] * n))
-    out["raw_physics_scaling"] = out["raw_physics_2"] / out["raw_physics_1"]
+    out: dict[str, Any] = {"env_kwargs": dict(env_kwargs or {})}
+    if raw:
+        ctx = mp.get_context("fork")
+        for n in (1, 2):
+            with ctx.Pool(n) as pool:
+                out[f"raw_physics_{n}"] = sum(pool.map(_raw_physics_worker, [seconds] * n))
+        out["raw_physics_scaling"] = out["raw_physics_2"] / out["raw_physics_1"]
+    kwargs = dict(env_kwargs or {})
     steps = max(1, round(seconds * 400))  # about `seconds` of wall time per run at 400 steps/s
 
     def asynchronous(n: int) -> Any:
-        venv = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id)] * n, context="fork")
+        venv = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id, **kwargs)] * n, context="fork")
         venv.reset(seed=0)
         return venv
 
     def subprocess_vec(n: int) -> Any:
-        venv = SubprocVecEnv([lambda: gym.make(env_id)] * n, start_method="fork")
+        venv = SubprocVecEnv([lambda: gym.make(env_id, **kwargs)] * n, start_method="fork")
         venv.seed(0)
         return venv
 
@@ -271,7 +275,7 @@ def wall_time(cmd: list[str]) -> float:
 
 def run(quick: bool, full: bool) -> dict[str, Any]:
     """Run every benchmark and return the results."""
-    seconds, repeats = (0.5, 1) if quick else (2.0, 3)
+    seconds, repeats = (0.5, 1) if quick else (10.0, 3)  # simulated seconds per repeat
     res: dict[str, Any] = {
         "machine": {
             "cpus": os.cpu_count(),
@@ -285,6 +289,9 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
         env = ZoeEnv(terrain=preset)
         res["raw_and_env_per_preset"][preset] = overhead(env, seconds, repeats)
         env.close()
+    res["raw_and_env_per_preset"]["rough, info_truth=False"] = overhead(
+        ZoeEnv(terrain="rough", info_truth=False), seconds, repeats
+    )
     rough = ZoeEnv(terrain="rough")
     res["kinematic3d_in_loop"] = overhead(rough, seconds, repeats, Kinematic3D.for_env(rough))
     res["ant_v5"] = overhead(gym.make("Ant-v5"), seconds, repeats)
@@ -310,6 +317,10 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
     )
     res["reset_ms"] = {eid: reset_ms(eid, 3 if quick else 15) for eid in zoe_env.ENV_IDS}
     res["vector_scaling"] = vector_scaling("ZoeRough-v0", 2.0 if quick else 15.0)
+    # the configuration for training: no privileged truth in info to pickle and merge
+    res["vector_scaling_info_truth_off"] = vector_scaling(
+        "ZoeRough-v0", 2.0 if quick else 15.0, {"info_truth": False}, raw=False
+    )
     res["video_fps_480"] = video_fps(480, 480, 5 if quick else 40)
     res["memory"] = peak_memory_mb()
     res["profile_rough_step_pct"] = profile_step()
@@ -336,7 +347,11 @@ def floors(res: dict[str, Any]) -> list[tuple[str, float, float, bool]]:
         ),
         ("Algorithm 1, us per call (<=)", res["algorithm1_us"], FLOORS["algorithm1_us"]),
         ("reset ZoeRough-v0, ms (<=)", res["reset_ms"]["ZoeRough-v0"], FLOORS["reset_ms"]),
-        ("2-process scaling (>=)", res["vector_scaling"]["scaling"], FLOORS["two_process_scaling"]),
+        (
+            "2-process scaling, info_truth=False (>=)",
+            res["vector_scaling_info_truth_off"]["scaling"],
+            FLOORS["two_process_scaling"],
+        ),
         (
             "real-time factor per core, ZoeRough-v0 (>=)",
             rough["real_time_factor"],
@@ -370,6 +385,13 @@ def table(res: dict[str, Any]) -> str:
     lines.append(
         f"2-process scaling: raw physics (the cores' ceiling) {v['raw_physics_scaling']:.2f}x, "
         f"AsyncVectorEnv {v['async_vector_env_scaling']:.2f}x "
+        f"({v['async_vector_env_1']:.0f} -> {v['async_vector_env_2']:.0f} steps/s), "
+        f"SubprocVecEnv {v['subproc_vec_env_scaling']:.2f}x "
+        f"({v['subproc_vec_env_1']:.0f} -> {v['subproc_vec_env_2']:.0f} steps/s)"
+    )
+    v = res["vector_scaling_info_truth_off"]
+    lines.append(
+        f"2-process scaling with info_truth=False: AsyncVectorEnv {v['async_vector_env_scaling']:.2f}x "
         f"({v['async_vector_env_1']:.0f} -> {v['async_vector_env_2']:.0f} steps/s), "
         f"SubprocVecEnv {v['subproc_vec_env_scaling']:.2f}x "
         f"({v['subproc_vec_env_1']:.0f} -> {v['subproc_vec_env_2']:.0f} steps/s)"

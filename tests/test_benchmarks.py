@@ -27,5 +27,7 @@ def test_benchmark_runner_quick(tmp_path):
     scaling = res["vector_scaling"]
     for key in ("raw_physics_scaling", "async_vector_env_scaling", "subproc_vec_env_scaling"):
         assert scaling[key] > 0
+    assert res["vector_scaling_info_truth_off"]["env_kwargs"] == {"info_truth": False}
+    assert "rough, info_truth=False" in res["raw_and_env_per_preset"]
     rough = res["raw_and_env_per_preset"]["rough"]
     assert rough["raw_real_time_factor"] > 0 and rough["real_time_factor"] > 0
