@@ -272,7 +272,7 @@ def test_evaluate_cli_scores_any_seeds(tmp_path):
 
 
 def test_default_leaderboard_ranks_3d_above_2d(tmp_path):
-    """The main job: every baseline on the default suite (about a minute on 2 cores)."""
+    """The main job: every entry on the default suite (about five minutes on 2 cores)."""
     md = tmp_path / "board.md"
     cmd = [
         sys.executable,
@@ -286,11 +286,14 @@ def test_default_leaderboard_ranks_3d_above_2d(tmp_path):
     ]
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
-    lines = [line for line in done.stdout.splitlines() if line.strip().startswith(("1 ", "2 "))]
-    assert "kinematic_3d" in lines[0] and "kinematic_2d" in lines[1]
+    ranked = [
+        line.split()[1] for line in done.stdout.splitlines() if line.strip()[:1].isdigit() and "%" in line
+    ]
+    # the paper's result; agents/entries.txt may rank trained entries anywhere around them
+    assert ranked.index("kinematic_3d") < ranked.index("kinematic_2d")
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert "0 episodes evaluated now" in again.stdout
-    assert "| 1 | kinematic_3d |" in md.read_text()
+    assert "| kinematic_3d |" in md.read_text()
 
 
 def test_ray_cluster_runs_the_episodes(tmp_path, monkeypatch):

@@ -179,3 +179,36 @@ def test_residual_specs_name_a_bad_scale_or_mode(tmp_path):
         parse_submission(f"residual:kinematic3d:SAC:{model}:big")
     with pytest.raises(ValueError, match="SCALE"):
         parse_submission(f"residual:kinematic3d:SAC:{model}:-1")
+
+
+def test_the_shipped_agent_loads_and_acts_on_the_current_observation_layout():
+    """agents/entries.txt's residual agent: loaded as the leaderboard loads it, driven a few steps."""
+    from zoe_env.leaderboard.submission import NormalizedModel, _load_policy, parse_submission
+
+    specs = [
+        line.strip()
+        for line in (ROOT / "agents" / "entries.txt").read_text().splitlines()
+        if line.strip().startswith("residual:")
+    ]
+    assert specs, "agents/entries.txt lists no residual agent"
+    for spec in specs:
+        local = spec.replace("agents/", str(ROOT / "agents") + "/", 1)
+        parse_submission(local)  # the file exists, scale and mode parse
+        policy = _load_policy(local)
+        assert isinstance(policy.model, NormalizedModel)
+        # trained on this contract: the env's observation plus the base action
+        assert policy.model.observation_space.shape == (interface.OBS_SIZE + 4,)
+        env = gym.make("ZoeRough-v0", sensor_noise=1.0)
+        obs, _ = env.reset(seed=0)
+        start = True
+        for _ in range(20):
+            action, _ = policy.predict(obs, episode_start=np.array([start]))
+            start = False
+            assert action.shape == (4,) and np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1)
+            obs, *_ = env.step(action)
+        # the correction is not zero: the agent acts, not only its base
+        base = Kinematic3D(dt=0.05)
+        base_action, _ = base.predict(obs, episode_start=np.array([True]))
+        policy.base.reset()
+        full, _ = policy.predict(obs, episode_start=np.array([True]))
+        assert not np.array_equal(full, base_action)

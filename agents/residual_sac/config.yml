@@ -1,0 +1,64 @@
+algo: sac
+correction_cost: 5.0
+env_id: ZoeRough-v0
+env_kwargs:
+  dh_robot_source: roll
+  friction_range:
+  - 0.7
+  - 1.3
+  latency_steps: 1
+  mass_range:
+  - 0.9
+  - 1.1
+  reward_weights:
+    cross_track: 0.0
+    heading: 20.0
+  sensor_noise: 1.0
+  speed_range:
+  - 0.15
+  - 1.0
+env_variants:
+- {}
+- curvature_range:
+  - -0.1
+  - 0.1
+  episode_length: 15.0
+  terrain: rough_arc
+- dh_robot_source: truth
+  latency_steps: 0
+  sensor_noise: 0.0
+- curvature_range:
+  - -0.1
+  - 0.1
+  dh_robot_source: truth
+  episode_length: 15.0
+  latency_steps: 0
+  sensor_noise: 0.0
+  terrain: rough_arc
+- dh_robot_source: truth
+  episode_length: 9.0
+  latency_steps: 0
+  sensor_noise: 0.0
+  terrain: step_high
+- episode_length: 14.0
+  terrain: cross_slope_steep
+hyperparams:
+  batch_size: 256
+  buffer_size: 150000
+  gamma: 0.98
+  gradient_steps: 3
+  learning_rate: 0.0003
+  learning_starts: 4000
+  policy: MlpPolicy
+  policy_kwargs:
+    net_arch:
+    - 128
+    - 128
+  tau: 0.01
+  train_freq: 1
+n_envs: 6
+normalize_obs: true
+residual_mode: mul
+residual_scale: 0.25
+seed: 0
+timesteps: 100000
