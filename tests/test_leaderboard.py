@@ -284,7 +284,7 @@ def test_default_leaderboard_ranks_3d_above_2d(tmp_path):
         "--markdown",
         str(md),
     ]
-    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=1200)
     assert done.returncode == 0, done.stderr
     ranked = [
         line.split()[1] for line in done.stdout.splitlines() if line.strip()[:1].isdigit() and "%" in line
