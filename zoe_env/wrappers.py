@@ -50,7 +50,7 @@ class ResidualAction(
     values in [-1, 1]). With a zero agent action the env behaves exactly as under the base policy.
     ``correction_cost`` > 0 subtracts ``correction_cost x |scale x agent action|²`` from each reward
     (reported as ``info["reward_correction"]``): the residual then pays for every departure from
-    its base, and stays near zero where the base is already right.
+    its base, which gives it a reason to stay near zero where the base is already right.
     """
 
     def __init__(

@@ -64,6 +64,9 @@ _RESULT_MODULES = (
     "controllers.py",
     "assets.py",
     "leaderboard/runner.py",
+    # how a residual's correction joins its base and how a model sees its observation
+    "wrappers.py",
+    "leaderboard/submission.py",
 )
 
 
