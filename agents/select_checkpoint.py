@@ -124,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
         shutil.copy(model, args.out / "model.zip")
         if stats is not None:
             shutil.copy(stats, args.out / NORMALIZATION_FILE)
+        for name in ("config.yml", "selection.csv"):  # how it was trained, how it was chosen
+            if (args.run / name).is_file():
+                shutil.copy(args.run / name, args.out / name)
         print(f"copied to {args.out}")
     return 0
 
