@@ -134,8 +134,8 @@ def _residual_options(parts: list[str]) -> tuple[float, str]:
         scale = float(parts[4]) if len(parts) >= 5 else 0.1
     except ValueError:
         raise ValueError(f"a residual submission's SCALE must be a number, got {parts[4]!r}") from None
-    if not (np.isfinite(scale) and scale > 0):
-        raise ValueError(f"a residual submission's SCALE must be a finite number > 0, got {parts[4]!r}")
+    if not (np.isfinite(scale) and scale >= 0):  # 0: the base alone (a check that scores as its base)
+        raise ValueError(f"a residual submission's SCALE must be a finite number >= 0, got {parts[4]!r}")
     mode = parts[5] if len(parts) == 6 else "add"
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"a residual submission's MODE must be one of {RESIDUAL_MODES}, got {mode!r}")
