@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -120,7 +121,10 @@ def test_training_smoke_produces_a_loadable_model(tmp_path):
         timeout=600,
     )
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "resuming from" in resumed.stdout and "at 200 steps" in resumed.stdout
+    # resumed from the latest checkpoint, its step count carried on (a multiple of n_envs)
+    assert re.search(r"resuming from \S*rl_model_(\d+)_steps\.zip at \1 steps", resumed.stdout), (
+        resumed.stdout
+    )
 
 
 def test_select_checkpoint_pairs_each_model_with_its_statistics(tmp_path):
