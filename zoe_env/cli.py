@@ -217,11 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("replay", help="summarise an MCAP log of a hardware session")
     rp.add_argument("file")
     rp.add_argument("--plot", metavar="PNG", help="write heading error against time")
-    rp.set_defaults(
-        func=lambda a: (
-            print(__import__("zoe_env.hardware.mcap_log", fromlist=["x"]).summarise(a.file, a.plot)) or 0
-        )
-    )
+    rp.set_defaults(func=_replay)
 
     train = sub.add_parser(
         "train", help="train a residual RL agent (agents/train_residual.py)", add_help=False
