@@ -22,6 +22,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from zoe_env.geometry import ZOE, RoverGeometry
+from zoe_env.task import wrap_angle
 
 __all__ = [
     "OBS_FIELDS",
@@ -142,8 +143,8 @@ def observation(state: RoverState, task: TaskSignals) -> FloatArray:
     ]
     if len(flat) != OBS_SIZE or not math.isfinite(sum(flat)):
         _check_fields(state, task)  # raises, naming the field, unless a finite sum overflowed
-    for i in _ANGLE_INDICES:  # wrapped to [-π, π), as task.wrap_angle
-        flat[i] = (flat[i] + math.pi) % (2.0 * math.pi) - math.pi
+    for i in _ANGLE_INDICES:  # wrapped to [-π, π)
+        flat[i] = wrap_angle(flat[i])
     obs = np.array(flat, dtype=np.float64)
     return np.clip(obs, _LOW, _HIGH, out=obs)
 
