@@ -15,17 +15,17 @@ import argparse
 import csv
 import re
 import shutil
-import statistics
 import tempfile
 from pathlib import Path
 
 # the suite's randomised scenario and its nominal rough scenario (the paper's), on tuning seeds
 DEFAULT_SCENARIOS = ("rough_randomised", "rough")
-NORMALIZATION_FILE = "vecnormalize.pkl"
 
 
 def candidates(run: Path) -> dict[str, tuple[Path, Path | None]]:
     """Return {label: (model.zip, vecnormalize.pkl or None)} of a run's checkpoints and best model."""
+    from zoe_env.leaderboard.submission import NORMALIZATION_FILE
+
     out: dict[str, tuple[Path, Path | None]] = {}
     numbered = []
     for zip_path in (run / "checkpoints").glob("rl_model_*_steps.zip"):
@@ -62,9 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None, help="copy the winner here (model.zip + statistics)")
     args = p.parse_args(argv)
 
+    from zoe_env.leaderboard.report import build_report
     from zoe_env.leaderboard.runner import evaluate
     from zoe_env.leaderboard.store import Store
-    from zoe_env.leaderboard.submission import parse_submission
+    from zoe_env.leaderboard.submission import NORMALIZATION_FILE, parse_submission
     from zoe_env.leaderboard.suite import load_suite, seed_purpose
 
     lo, _, hi = args.seeds.partition("-")
@@ -91,18 +92,12 @@ def main(argv: list[str] | None = None) -> int:
             spec = f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}:{args.mode}"
             sub = parse_submission(spec)
             evaluate([sub], suite, store, args.scenarios, dict.fromkeys(args.scenarios, seeds), args.workers)
+            # scored as the leaderboard scores, failed episodes included: the mean over scenarios of
+            # each one's mean |final heading error|
             rows = store.rows(suite.version, {sub.name: sub.code_hash})
-            # an episode without a final heading (the policy failed) counts as the worst, 180 deg;
-            # the score is the mean over scenarios of each one's mean, as the leaderboard ranks
-            per = {
-                sc: statistics.fmean(
-                    180.0 if r["final_heading_error_deg"] is None else abs(r["final_heading_error_deg"])
-                    for r in rows
-                    if r["scenario"] == sc
-                )
-                for sc in args.scenarios
-            }
-            scores[label] = statistics.fmean(per.values())
+            (entry,) = build_report(suite, rows)["entries"]
+            per = {sc: entry["scenarios"][sc]["mean_abs_final_heading_error_deg"] for sc in args.scenarios}
+            scores[label] = entry["score_deg"]
             per_scenario[label] = list(per.values())
             cells = "  ".join(f"{sc} {v:.3f}" for sc, v in per.items())
             print(f"{label:<22} {scores[label]:.3f} deg  ({cells})", flush=True)
