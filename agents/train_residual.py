@@ -9,8 +9,7 @@ model, the callbacks (evaluation, checkpoints), then ``learn``. Run it as
 from __future__ import annotations
 
 import argparse
-import glob
-import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,24 @@ HERE = Path(__file__).resolve().parent
 ALGOS = ("sac", "ppo", "td3")
 TRAINING_SEED_BASE = 0  # zoe_env.leaderboard.suite.SEED_RANGES["training"]: 0..99_999
 VALIDATION_SEED_BASE = 100_000  # the tuning range: 100_000..199_999
-NORMALIZATION_FILE = "vecnormalize.pkl"  # beside a model.zip: its VecNormalize statistics
+
+
+def latest_checkpoint(folder: Path) -> Path | None:
+    """Return the checkpoint of most steps in ``folder`` (SB3's ``rl_model_<steps>_steps.zip``)."""
+    numbered = []
+    for path in folder.glob("rl_model_*_steps.zip"):
+        steps = re.fullmatch(r"rl_model_(\d+)_steps\.zip", path.name)
+        if steps is not None:
+            numbered.append((int(steps.group(1)), path))
+    return max(numbered)[1] if numbered else None
+
+
+def checkpoint_companion(checkpoint: Path, kind: str) -> Path:
+    """Return the file CheckpointCallback saves beside ``checkpoint``: ``kind`` is
+    ``vecnormalize`` or ``replay_buffer`` (``rl_model_<kind>_<steps>_steps.pkl``)."""
+    return checkpoint.with_name(checkpoint.name.replace("rl_model_", f"rl_model_{kind}_", 1)).with_suffix(
+        ".pkl"
+    )
 
 
 def fixed_seed_eval(seed: int, *args: Any, **kwargs: Any) -> Any:
@@ -124,6 +140,8 @@ def main(argv: list[str] | None = None) -> str:
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+    from zoe_env.leaderboard.submission import NORMALIZATION_FILE  # where the loader looks
+
     hp = dict(args.hyperparams)
     total = args.timesteps or int(hp.pop("n_timesteps"))
     hp.pop("n_timesteps", None)
@@ -173,24 +191,20 @@ def main(argv: list[str] | None = None) -> str:
     train_env = DummyVecEnv([env_fn(i, str(run / "monitor")) for i in range(n_envs)])
     train_env.seed(TRAINING_SEED_BASE + 1000 * args.seed)  # env i resets first with seed + i
     eval_env = DummyVecEnv([env_fn(i, None) for i in range(len(variants))])
-    eval_env.seed(VALIDATION_SEED_BASE + 1000 * args.seed)
+    validation_seed = VALIDATION_SEED_BASE + 1000 * args.seed  # reseeded before every evaluation
 
     cls = getattr(sb3, args.algo.upper())
-    checkpoints = sorted(glob.glob(str(run / "checkpoints" / "*_steps.zip")), key=os.path.getmtime)
-    latest = Path(checkpoints[-1]) if args.resume and checkpoints else None
+    latest = latest_checkpoint(run / "checkpoints") if args.resume else None
     if normalize:
-        stats = latest and latest.with_name(latest.name.replace("rl_model_", "rl_model_vecnormalize_"))
-        stats = stats.with_suffix(".pkl") if stats else None
-        if stats and stats.is_file():
+        stats = checkpoint_companion(latest, "vecnormalize") if latest is not None else None
+        if stats is not None and stats.is_file():
             train_env = VecNormalize.load(str(stats), train_env)
         else:
             train_env = VecNormalize(train_env, norm_obs=True, norm_reward=False)
         eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False)
     if latest is not None:
         model = cls.load(latest, env=train_env, device="cpu")
-        buffer = latest.with_name(latest.name.replace("rl_model_", "rl_model_replay_buffer_")).with_suffix(
-            ".pkl"
-        )
+        buffer = checkpoint_companion(latest, "replay_buffer")
         if buffer.is_file() and hasattr(model, "load_replay_buffer"):
             model.load_replay_buffer(buffer)
         print(f"resuming from {latest} at {model.num_timesteps} steps")
@@ -205,7 +219,7 @@ def main(argv: list[str] | None = None) -> str:
         )
     callbacks = [
         fixed_seed_eval(
-            VALIDATION_SEED_BASE + 1000 * args.seed,
+            validation_seed,
             eval_env,
             n_eval_episodes=args.eval_episodes,
             eval_freq=max(1, args.eval_freq // n_envs),
