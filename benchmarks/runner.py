@@ -30,6 +30,7 @@ import zoe_env
 from zoe_env import kinematics
 from zoe_env.controllers import Kinematic3D
 from zoe_env.env import TERRAIN_PRESETS, ZoeEnv
+from zoe_env.geometry import ZOE
 
 FLOORS = {
     "overhead_ratio": 1.05,
@@ -140,7 +141,7 @@ def _raw_physics_worker(seconds: float) -> float:
     env = ZoeEnv(terrain="rough")
     env.reset(seed=0)
     m, d = env.model, env.data
-    d.ctrl[:] = 0.5 / 0.325  # cruise (0.5 m/s at the rim): off the pad onto the rough ground
+    d.ctrl[:] = 0.5 / ZOE.wheel_radius  # cruise (0.5 m/s at the rim): off the pad onto the rough ground
     steps, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         mujoco.mj_step(m, d, nstep=env.frame_skip)
@@ -172,14 +173,14 @@ def vector_scaling(
 
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    out: dict[str, Any] = {"env_kwargs": dict(env_kwargs or {})}
+    kwargs = dict(env_kwargs or {})
+    out: dict[str, Any] = {"env_kwargs": kwargs}
     if raw:
         ctx = mp.get_context("fork")
         for n in (1, 2):
             with ctx.Pool(n) as pool:
                 out[f"raw_physics_{n}"] = sum(pool.map(_raw_physics_worker, [seconds] * n))
         out["raw_physics_scaling"] = out["raw_physics_2"] / out["raw_physics_1"]
-    kwargs = dict(env_kwargs or {})
     steps = max(1, round(seconds * 400))  # about `seconds` of wall time per run at 400 steps/s
 
     def asynchronous(n: int) -> Any:
