@@ -103,7 +103,7 @@ class ResidualAction(
         return self._observe(obs), info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Add the scaled correction to the base action and step the env."""
+        """Combine the scaled correction with the base action (``mode``) and step the env."""
         correction = np.asarray(action, dtype=np.float32)
         if correction.shape != (4,):
             raise ValueError(f"the residual action must have shape (4,), got {correction.shape}")

@@ -149,7 +149,7 @@ def _model_bytes(path: Path) -> bytes:
 
 
 class ResidualPolicy:
-    """A base controller plus a scaled SB3 correction: action = clip(base + scale x agent).
+    """A base controller plus a scaled SB3 correction, combined by ``residual_action`` in ``mode``.
 
     When the model was trained on observations with the base action appended (its observation
     space is 4 wider), the base action is appended here too.
