@@ -53,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--algo", default="SAC")
     p.add_argument("--scale", type=float, default=0.1, help="the run's residual_scale")
     p.add_argument("--mode", default="add", help="the run's residual_mode (add or mul)")
+    p.add_argument("--deadband", type=float, default=0.0, help="the run's residual_deadband")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS))
     p.add_argument("--seeds", default="100000-100019", help="tuning-range seeds, A-B")
     p.add_argument(
@@ -89,7 +90,10 @@ def main(argv: list[str] | None = None) -> int:
             shutil.copy(model, folder / "model.zip")
             if stats is not None:
                 shutil.copy(stats, folder / NORMALIZATION_FILE)
-            spec = f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}:{args.mode}"
+            spec = (
+                f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}:{args.mode}"
+                f":{args.deadband}"
+            )
             sub = parse_submission(spec)
             evaluate([sub], suite, store, args.scenarios, dict.fromkeys(args.scenarios, seeds), args.workers)
             # scored as the leaderboard scores, failed episodes included: the mean over scenarios of

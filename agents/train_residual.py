@@ -116,7 +116,12 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def make_env(
-    env_id: str, env_kwargs: dict[str, Any], scale: float, correction_cost: float = 0.0, mode: str = "add"
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    scale: float,
+    correction_cost: float = 0.0,
+    mode: str = "add",
+    deadband: float = 0.0,
 ) -> Any:
     """Return one env: the registered id, randomised by ``env_kwargs``, a residual on Kinematic3D."""
     import gymnasium as gym
@@ -128,7 +133,12 @@ def make_env(
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in env_kwargs.items()}
     env = gym.make(env_id, **kwargs)
     return ResidualAction(
-        env, Kinematic3D.for_env(env.unwrapped), scale=scale, correction_cost=correction_cost, mode=mode
+        env,
+        Kinematic3D.for_env(env.unwrapped),
+        scale=scale,
+        correction_cost=correction_cost,
+        mode=mode,
+        deadband=deadband,
     )
 
 
@@ -149,6 +159,7 @@ def main(argv: list[str] | None = None) -> str:
     scale = float(hp.pop("residual_scale", 0.1))
     correction_cost = float(hp.pop("correction_cost", 0.0))  # ResidualAction's, per unit² of correction
     mode = str(hp.pop("residual_mode", "add"))  # zoe_env.wrappers.RESIDUAL_MODES
+    deadband = float(hp.pop("residual_deadband", 0.0))  # zoe_env.wrappers.dead_zone
     env_kwargs = dict(hp.pop("env_kwargs", {}))
     # env i of n_envs gets env_kwargs updated by variant i mod len(variants) (e.g. straight
     # paths on one terrain, arcs on another); the validation env runs each variant once
@@ -170,6 +181,7 @@ def main(argv: list[str] | None = None) -> str:
                 "residual_scale": scale,
                 "correction_cost": correction_cost,
                 "residual_mode": mode,
+                "residual_deadband": deadband,
                 "normalize_obs": normalize,
                 "env_kwargs": env_kwargs,
                 "env_variants": variants,
@@ -182,7 +194,7 @@ def main(argv: list[str] | None = None) -> str:
         kwargs = {**env_kwargs, **variants[i % len(variants)]}
 
         def make() -> Any:
-            env = make_env(args.env_id, kwargs, scale, correction_cost, mode)
+            env = make_env(args.env_id, kwargs, scale, correction_cost, mode, deadband)
             return Monitor(env, filename=monitor and f"{monitor}/{i}")
 
         return make

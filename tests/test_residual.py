@@ -171,7 +171,46 @@ def test_multiplicative_residual_scales_each_wheel_and_keeps_a_zero_base_at_rest
         ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), mode="pow")
 
 
-def test_residual_specs_name_a_bad_scale_or_mode(tmp_path):
+def test_deadband_leaves_the_base_alone_bitwise_and_stretches_the_rest():
+    from zoe_env.wrappers import dead_zone, residual_action
+
+    c = np.array([0.19, -0.2, 0.6, -1.0], dtype=np.float32)
+    np.testing.assert_allclose(dead_zone(c, 0.2), [0.0, 0.0, 0.5, -1.0], atol=1e-7)
+    assert dead_zone(c, 0.0).tobytes() == c.tobytes()
+    base = np.array([0.4, -0.3, 0.2, 0.1], dtype=np.float32)
+    inside = np.array([0.19, -0.19, 0.05, -0.2], dtype=np.float32)
+    for mode in ("add", "mul"):
+        assert residual_action(base, inside, 0.25, mode, 0.2).tobytes() == base.tobytes()
+    np.testing.assert_allclose(
+        residual_action(base, c, 0.25, "mul", 0.2), base * (1 + 0.25 * dead_zone(c, 0.2)), rtol=1e-6
+    )
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="deadband"):
+            residual_action(base, c, 0.25, "mul", bad)
+        with pytest.raises(ValueError, match="deadband"):
+            ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), deadband=bad)
+
+
+def test_a_correction_within_the_deadband_drives_as_the_base_and_costs_nothing():
+    plain = gym.make("ZoeRough-v0")
+    wrapped = ResidualAction(
+        gym.make("ZoeRough-v0"), Kinematic3D(), scale=0.25, mode="mul", deadband=0.2, correction_cost=5.0
+    )
+    base = Kinematic3D()
+    obs, _ = plain.reset(seed=3)
+    wrapped.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for k in range(60):
+        action, _ = base.predict(obs, episode_start=np.array([k == 0]))
+        obs, r1, *_ = plain.step(action)
+        small = rng.uniform(-0.2, 0.2, 4).astype(np.float32)
+        wobs, r2, *_, info = wrapped.step(small)
+        assert obs.tobytes() == wobs[:-4].tobytes() and r1 == r2 and info["reward_correction"] == 0.0
+    _, _, *_, info = wrapped.step(np.array([0.6, 0, 0, 0], dtype=np.float32))
+    assert info["reward_correction"] == pytest.approx(-5.0 * (0.25 * 0.5) ** 2, rel=1e-6)
+
+
+def test_residual_specs_name_a_bad_scale_mode_or_deadband(tmp_path):
     from zoe_env.leaderboard.submission import parse_submission
 
     model = tmp_path / "m.zip"
@@ -183,6 +222,12 @@ def test_residual_specs_name_a_bad_scale_or_mode(tmp_path):
         parse_submission(f"residual:kinematic3d:SAC:{model}:big")
     with pytest.raises(ValueError, match="SCALE"):
         parse_submission(f"residual:kinematic3d:SAC:{model}:-1")
+    parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul:0.2")
+    for bad in ("wide", "1.0", "-0.1"):
+        with pytest.raises(ValueError, match="DEADBAND"):
+            parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul:{bad}")
+    with pytest.raises(ValueError, match="DEADBAND"):  # the usage names the field
+        parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul:0.2:extra")
 
 
 def test_the_shipped_agent_loads_and_acts_on_the_current_observation_layout():
@@ -216,3 +261,26 @@ def test_the_shipped_agent_loads_and_acts_on_the_current_observation_layout():
         policy.base.reset()
         full, _ = policy.predict(obs, episode_start=np.array([True]))
         assert not np.array_equal(full, base_action)
+
+
+def test_the_leaderboards_residual_policy_applies_the_specs_deadband():
+    from zoe_env.leaderboard.submission import ResidualPolicy
+
+    class Constant:
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (interface.OBS_SIZE + 4,))
+
+        def __init__(self, value):
+            self.value = value
+
+        def predict(self, obs, deterministic=True):
+            assert obs.shape == (interface.OBS_SIZE + 4,)  # the base action is appended
+            return np.full(4, self.value, dtype=np.float32), None
+
+    env = gym.make("ZoeRough-v0")
+    obs, _ = env.reset(seed=1)
+    base, _ = Kinematic3D().predict(obs, episode_start=np.array([True]))
+    quiet = ResidualPolicy(Kinematic3D(), Constant(0.15), 0.25, "mul", 0.2)
+    loud = ResidualPolicy(Kinematic3D(), Constant(0.6), 0.25, "mul", 0.2)
+    start = np.array([True])
+    assert quiet.predict(obs, episode_start=start)[0].tobytes() == base.tobytes()
+    np.testing.assert_allclose(loud.predict(obs, episode_start=start)[0], base * (1 + 0.25 * 0.5), rtol=1e-6)

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RESIDUAL_MODES", "ResidualAction", "residual_action"]
+__all__ = ["RESIDUAL_MODES", "ResidualAction", "dead_zone", "residual_action"]
 
 # how a correction combines with the base action:
 #   "add": base + scale x correction: a fixed authority, the same at every speed
@@ -19,17 +19,45 @@ __all__ = ["RESIDUAL_MODES", "ResidualAction", "residual_action"]
 RESIDUAL_MODES = ("add", "mul")
 
 
-def residual_action(base: Any, correction: Any, scale: float, mode: str = "add") -> NDArray[np.float32]:
+def _check_deadband(deadband: float) -> float:
+    if not (np.isfinite(deadband) and 0.0 <= deadband < 1.0):
+        raise ValueError(f"deadband must be a number in [0, 1), got {deadband!r}")
+    return float(deadband)
+
+
+def dead_zone(correction: Any, deadband: float) -> NDArray[np.float32]:
+    """Return ``sign(c) x max(|c| - deadband, 0) / (1 - deadband)`` of each correction c in [-1, 1].
+
+    Corrections within ``deadband`` of zero become exactly zero, so that "leave the base alone" is
+    an action an agent can take: a squashed Gaussian's mean is never exactly 0, and left and
+    right wheels 0.1 % apart turn Zoë by about 0.25° over the paper's 24 s ramp run
+    (2 x 0.001 x 0.15 m/s / B = 1.64 m, for 24 s). The rest is stretched back onto the full
+    range. ``deadband=0`` returns the correction unchanged.
+    """
+    c: NDArray[np.float32] = np.asarray(correction, dtype=np.float32)
+    if deadband == 0.0:
+        return c
+    d = np.float32(deadband)
+    out: NDArray[np.float32] = (
+        np.sign(c) * np.maximum(np.abs(c) - d, np.float32(0.0)) / (np.float32(1.0) - d)
+    ).astype(np.float32)
+    return out
+
+
+def residual_action(
+    base: Any, correction: Any, scale: float, mode: str = "add", deadband: float = 0.0
+) -> NDArray[np.float32]:
     """Return the base action corrected by ``mode`` (see ``RESIDUAL_MODES``), clipped to [-1, 1], in float32.
 
-    The same function runs in training (:class:`ResidualAction`) and on the leaderboard. A zero
-    correction returns the base action itself, bit for bit (``-0.0`` included), so that a zero
+    The correction passes :func:`dead_zone` first. The same function runs in training
+    (:class:`ResidualAction`) and on the leaderboard. A zero correction (or one within the
+    deadband) returns the base action itself, bit for bit (``-0.0`` included), so that a zero
     residual drives exactly as its base policy.
     """
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"mode must be one of {RESIDUAL_MODES}, got {mode!r}")
     b: NDArray[np.float32] = np.asarray(base, dtype=np.float32)
-    c: NDArray[np.float32] = np.asarray(correction, dtype=np.float32)
+    c = dead_zone(correction, _check_deadband(deadband))
     if not np.any(c != 0.0):
         return b
     scaled = np.float32(scale) * c
@@ -51,6 +79,8 @@ class ResidualAction(
     ``correction_cost`` > 0 subtracts ``correction_cost x |scale x agent action|²`` from each reward
     (reported as ``info["reward_correction"]``): the residual then pays for every departure from
     its base, which gives it a reason to stay near zero where the base is already right.
+    ``deadband`` (in [0, 1)) passes each agent action through :func:`dead_zone` first; the cost is
+    on what remains.
     """
 
     def __init__(
@@ -61,8 +91,10 @@ class ResidualAction(
         append_base_action: bool = True,
         correction_cost: float = 0.0,
         mode: str = "add",
+        deadband: float = 0.0,
     ) -> None:
         super().__init__(env)
+        self.deadband = _check_deadband(deadband)
         if mode not in RESIDUAL_MODES:
             raise ValueError(f"mode must be one of {RESIDUAL_MODES}, got {mode!r}")
         self.mode = mode
@@ -109,11 +141,12 @@ class ResidualAction(
             raise ValueError(f"the residual action must have shape (4,), got {correction.shape}")
         if not np.all(np.isfinite(correction)):
             raise ValueError(f"the residual action must be finite, got {correction.tolist()}")
-        combined = residual_action(self._base, correction, self.scale, self.mode)
+        combined = residual_action(self._base, correction, self.scale, self.mode, self.deadband)
         obs, reward, terminated, truncated, info = self.env.step(combined)
         info["base_action"] = self._base.copy()
         if self.correction_cost > 0.0:
-            cost = -self.correction_cost * float(np.sum((self.scale * correction.astype(np.float64)) ** 2))
+            applied = dead_zone(correction, self.deadband).astype(np.float64)
+            cost = -self.correction_cost * float(np.sum((self.scale * applied) ** 2))
             info["reward_correction"] = cost
             reward = float(reward) + cost
         self._base = self._base_action(obs, False)

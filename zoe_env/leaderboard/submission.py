@@ -7,8 +7,10 @@ A submission is one of:
   stable-baselines3's ``predict(obs, state, episode_start, deterministic)``;
 * a stable-baselines3 model: ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:agents/ppo.zip``);
 * a residual model on top of a named base controller:
-  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE[:MODE]]`` (scale of the correction, default
-  0.1; MODE ``add`` (default) or ``mul``, as in :data:`zoe_env.wrappers.RESIDUAL_MODES`).
+  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE[:MODE[:DEADBAND]]]`` (scale of the
+  correction, default 0.1; MODE ``add`` (default) or ``mul``, as in
+  :data:`zoe_env.wrappers.RESIDUAL_MODES`; DEADBAND in [0, 1), default 0, as in
+  :func:`zoe_env.wrappers.dead_zone`).
 
 A model trained on normalised observations (SB3's ``VecNormalize``) carries its statistics in
 a ``vecnormalize.pkl`` beside the ``.zip``; it is loaded with the model and part of its hash.
@@ -89,15 +91,15 @@ def parse_submission(spec: str) -> Submission:
     base = package_hash()
     if spec.startswith("residual:"):
         parts = spec.split(":")
-        if len(parts) not in (4, 5, 6) or parts[1] not in _BASES:
+        if len(parts) not in (4, 5, 6, 7) or parts[1] not in _BASES:
             raise ValueError(
-                f"a residual submission is residual:BASE:ALGO:PATH.zip[:SCALE[:MODE]] with BASE in "
-                f"{sorted(_BASES)}, got {spec!r}"
+                "a residual submission is residual:BASE:ALGO:PATH.zip[:SCALE[:MODE[:DEADBAND]]] "
+                f"with BASE in {sorted(_BASES)}, got {spec!r}"
             )
         path = Path(parts[3])
         if not path.is_file():
             raise ValueError(f"SB3 model file not found: {path}")
-        _residual_options(parts)  # the scale must be a number, the mode a known one
+        _residual_options(parts)  # the scale must be a number, the mode a known one, ...
         digest = hashlib.sha256(_model_bytes(path) + spec.encode() + base.encode()).hexdigest()
         return Submission(f"residual_{parts[1]}:{path.stem}", spec, digest[:16])
     if spec.startswith("sb3:"):
@@ -126,8 +128,8 @@ _BASES = {"kinematic2d": "Kinematic2D", "kinematic3d": "Kinematic3D"}
 NORMALIZATION_FILE = "vecnormalize.pkl"  # agents/train_residual.py saves it beside each model
 
 
-def _residual_options(parts: list[str]) -> tuple[float, str]:
-    """Return (scale, mode) of a split residual spec; raise ValueError naming a bad one."""
+def _residual_options(parts: list[str]) -> tuple[float, str, float]:
+    """Return (scale, mode, deadband) of a split residual spec; raise ValueError naming a bad one."""
     from zoe_env.wrappers import RESIDUAL_MODES
 
     try:
@@ -136,10 +138,16 @@ def _residual_options(parts: list[str]) -> tuple[float, str]:
         raise ValueError(f"a residual submission's SCALE must be a number, got {parts[4]!r}") from None
     if not (np.isfinite(scale) and scale >= 0):  # 0: the base alone (a check that scores as its base)
         raise ValueError(f"a residual submission's SCALE must be a finite number >= 0, got {parts[4]!r}")
-    mode = parts[5] if len(parts) == 6 else "add"
+    mode = parts[5] if len(parts) >= 6 else "add"
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"a residual submission's MODE must be one of {RESIDUAL_MODES}, got {mode!r}")
-    return scale, mode
+    try:
+        deadband = float(parts[6]) if len(parts) == 7 else 0.0
+    except ValueError:
+        raise ValueError(f"a residual submission's DEADBAND must be a number, got {parts[6]!r}") from None
+    if not (np.isfinite(deadband) and 0.0 <= deadband < 1.0):
+        raise ValueError(f"a residual submission's DEADBAND must be a number in [0, 1), got {parts[6]!r}")
+    return scale, mode, deadband
 
 
 def _model_bytes(path: Path) -> bytes:
@@ -155,8 +163,8 @@ class ResidualPolicy:
     space is 4 wider), the base action is appended here too.
     """
 
-    def __init__(self, base: Any, model: Any, scale: float, mode: str = "add") -> None:
-        self.base, self.model, self.scale, self.mode = base, model, scale, mode
+    def __init__(self, base: Any, model: Any, scale: float, mode: str = "add", deadband: float = 0.0) -> None:
+        self.base, self.model, self.scale, self.mode, self.deadband = base, model, scale, mode, deadband
         from zoe_env import interface
 
         self.append_base = model.observation_space.shape[0] == interface.OBS_SIZE + 4
@@ -169,7 +177,7 @@ class ResidualPolicy:
         correction, _ = self.model.predict(agent_obs, deterministic=True)
         from zoe_env.wrappers import residual_action
 
-        return residual_action(base, correction, self.scale, self.mode), None
+        return residual_action(base, correction, self.scale, self.mode, self.deadband), None
 
 
 class NormalizedModel:
@@ -215,8 +223,8 @@ def _load_policy(spec: str) -> Any:
     if spec.startswith("residual:"):
         parts = spec.split(":")
         base = getattr(controllers, _BASES[parts[1]])(dt=0.05)
-        scale, mode = _residual_options(parts)
-        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), scale, mode)
+        scale, mode, deadband = _residual_options(parts)
+        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), scale, mode, deadband)
     if spec.startswith("sb3:"):
         _, algo, path = spec.split(":", 2)
         return _load_sb3(algo, path)
