@@ -115,6 +115,37 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return args
 
 
+HEADING_REFERENCES = ("body", "axles")
+
+
+def axle_heading_reward(env: Any) -> Any:
+    """Wrap ``env`` so that its heading term penalises the axles' heading instead of the body's.
+
+    The body's yaw swings by up to 4 deg while Zoë's axles steer over the paper's ramp
+    (``Kinematic3D`` on ``ZoeRamp-v0``: heading error -4.0 deg mid-ramp, 0.014 deg once back on flat
+    ground), and a per-step penalty on it teaches a residual to fight a swing that the 3-D
+    controller undoes by itself. The heading of the axles' mean direction, yaw + (θ_front +
+    θ_rear) / 2, swings by 0.9 deg there and equals the body's once the axles straighten (measured
+    with ``Kinematic3D``: ramp 4.05 -> 0.92 deg, rough 6.6 -> 1.5 deg at most; the randomised drift,
+    5.8 of 6.2 deg, stays). The true steer angles come from the simulator: a training reward may
+    use privileged state, the policy never sees it.
+    """
+    import gymnasium as gym
+
+    class _AxleHeading(gym.Wrapper):  # type: ignore[type-arg]
+        def step(self, action: Any) -> Any:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            if "heading_error" in info and "reward_heading" in info:
+                state = self.env.unwrapped.sim.read_state(update=False)
+                axles = info["heading_error"] + 0.5 * (state.steer_front + state.steer_rear)
+                term = -self.env.unwrapped.reward_weights.heading * abs(axles)
+                reward = float(reward) - info["reward_heading"] + term
+                info["reward_heading"] = term
+            return obs, reward, terminated, truncated, info
+
+    return _AxleHeading(env)
+
+
 def make_env(
     env_id: str,
     env_kwargs: dict[str, Any],
@@ -122,8 +153,12 @@ def make_env(
     correction_cost: float = 0.0,
     mode: str = "add",
     deadband: float = 0.0,
+    heading_reference: str = "body",
 ) -> Any:
-    """Return one env: the registered id, randomised by ``env_kwargs``, a residual on Kinematic3D."""
+    """Return one env: the registered id, randomised by ``env_kwargs``, a residual on Kinematic3D.
+
+    ``heading_reference="axles"`` swaps the heading term of the reward (:func:`axle_heading_reward`).
+    """
     import gymnasium as gym
 
     import zoe_env  # noqa: F401
@@ -131,7 +166,11 @@ def make_env(
     from zoe_env.wrappers import ResidualAction
 
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in env_kwargs.items()}
+    if heading_reference not in HEADING_REFERENCES:
+        raise ValueError(f"heading_reference must be one of {HEADING_REFERENCES}, got {heading_reference!r}")
     env = gym.make(env_id, **kwargs)
+    if heading_reference == "axles":
+        env = axle_heading_reward(env)
     return ResidualAction(
         env,
         Kinematic3D.for_env(env.unwrapped),
@@ -160,6 +199,7 @@ def main(argv: list[str] | None = None) -> str:
     correction_cost = float(hp.pop("correction_cost", 0.0))  # ResidualAction's, per unit² of correction
     mode = str(hp.pop("residual_mode", "add"))  # zoe_env.wrappers.RESIDUAL_MODES
     deadband = float(hp.pop("residual_deadband", 0.0))  # zoe_env.wrappers.dead_zone
+    heading_reference = str(hp.pop("heading_reference", "body"))  # axle_heading_reward
     env_kwargs = dict(hp.pop("env_kwargs", {}))
     # env i of n_envs gets env_kwargs updated by variant i mod len(variants) (e.g. straight
     # paths on one terrain, arcs on another); the validation env runs each variant once
@@ -182,6 +222,7 @@ def main(argv: list[str] | None = None) -> str:
                 "correction_cost": correction_cost,
                 "residual_mode": mode,
                 "residual_deadband": deadband,
+                "heading_reference": heading_reference,
                 "normalize_obs": normalize,
                 "env_kwargs": env_kwargs,
                 "env_variants": variants,
@@ -194,7 +235,7 @@ def main(argv: list[str] | None = None) -> str:
         kwargs = {**env_kwargs, **variants[i % len(variants)]}
 
         def make() -> Any:
-            env = make_env(args.env_id, kwargs, scale, correction_cost, mode, deadband)
+            env = make_env(args.env_id, kwargs, scale, correction_cost, mode, deadband, heading_reference)
             return Monitor(env, filename=monitor and f"{monitor}/{i}")
 
         return make

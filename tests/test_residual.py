@@ -127,6 +127,41 @@ def test_training_smoke_produces_a_loadable_model(tmp_path):
     )
 
 
+def _train_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_residual", ROOT / "agents" / "train_residual.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["train_residual"] = module  # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_axle_heading_reward_swaps_only_the_heading_term():
+    train = _train_module()
+    kwargs = {"terrain": "ramp_left"}
+    body = train.make_env("ZoeRamp-v0", kwargs, 0.25, 5.0, "mul", heading_reference="body")
+    axles = train.make_env("ZoeRamp-v0", kwargs, 0.25, 5.0, "mul", heading_reference="axles")
+    o1, _ = body.reset(seed=0)
+    o2, _ = axles.reset(seed=0)
+    weight = axles.unwrapped.reward_weights.heading
+    swings = []
+    for _ in range(500):  # onto the ramp: the axles steer, the body's yaw swings
+        correction = np.zeros(4, dtype=np.float32)
+        o1, r1, *_, i1 = body.step(correction)
+        o2, r2, *_, i2 = axles.step(correction)
+        assert o1.tobytes() == o2.tobytes()  # the same drive: only the reward differs
+        state = axles.unwrapped.sim.read_state(update=False)
+        heading = i2["heading_error"] + 0.5 * (state.steer_front + state.steer_rear)
+        assert i2["reward_heading"] == pytest.approx(-weight * abs(heading), abs=1e-12)
+        assert r2 - r1 == pytest.approx(i2["reward_heading"] - i1["reward_heading"], abs=1e-9)
+        swings.append((abs(i1["heading_error"]), abs(heading)))
+    body_swing, axle_swing = np.max(swings, axis=0)
+    assert body_swing > np.radians(2.0) and axle_swing < 0.5 * body_swing
+    with pytest.raises(ValueError, match="heading_reference"):
+        train.make_env("ZoeRamp-v0", kwargs, 0.25, heading_reference="wheels")
+
+
 def test_select_checkpoint_pairs_each_model_with_its_statistics(tmp_path):
     import importlib.util
 
