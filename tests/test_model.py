@@ -141,6 +141,11 @@ def test_truth_matches_mujoco_and_eq12(rough_sim):
                 expected[i] += f6[0]
     np.testing.assert_allclose(truth.contact_normal_force, expected, rtol=1e-9, atol=1e-9)
     assert truth.contact_normal_force.sum() == pytest.approx(ZOE.mass * 9.81, rel=0.3)
+    sim._condim3 = False  # the general path, per contact and its dim, gives the same forces
+    np.testing.assert_array_equal(sim.truth(st).contact_normal_force, truth.contact_normal_force)
+    sim._condim3 = True
+    power = sum(abs(d.actuator_force[a] * d.qvel[m.jnt_dofadr[m.actuator_trnid[a, 0]]]) for a in range(m.nu))
+    assert truth.wheel_power == pytest.approx(power, rel=1e-12) and truth.wheel_power > 0
     assert np.all(truth.slip_valid)
     for i in range(4):
         frame = d.xmat[_id(m, mujoco.mjtObj.mjOBJ_BODY, assets.AXLE_BODIES[i // 2])].reshape(3, 3)

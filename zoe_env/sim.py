@@ -32,7 +32,6 @@ C_PAPER_FROM_MUJOCO = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.
 _DROP_MARGIN = 0.002
 # Below this rim speed (m/s) slip is undefined; info reports NaN-free 0.0 and a flag.
 _SLIP_MIN_RIM_SPEED = 0.02
-_EDGES = np.arange(4)  # a pyramidal condim-3 contact's edge rows in efc_force
 
 
 class PhysicsError(RuntimeError):
@@ -123,8 +122,12 @@ class ZoeSim:
         self._warnings = np.zeros(len(self.data.warning), dtype=np.int64)
         self._wheel_body_index = np.array(self._wheel_bodies)
         self._axle_of_wheel = np.array([self._axles[i // 2] for i in range(4)])
-        self._wheel_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
-        self._wheel_of_geom[self._wheel_geoms] = np.arange(4)
+        # truth's bin of each geom's contacts: 1 + its wheel, 0 for a geom that is no wheel
+        self._bin_of_geom = np.zeros(m.ngeom, dtype=np.int64)
+        self._bin_of_geom[self._wheel_geoms] = np.arange(1, 5)
+        self._wheel_dof_list = self._wheel_dofs.tolist()
+        # every contact of the scene has condim 3: a pyramid of 4 rows in efc_force
+        self._condim3 = bool(m.npair == 0 and (m.geom_condim == 3).all())
         self._prev_angles = [0.0] * 4
         self._rot = np.empty(9)  # read_state's rotation buffer
         self._prev_z = 0.0
@@ -315,22 +318,26 @@ class ZoeSim:
         n = d.ncon
         if n:
             con = d.contact
-            geoms = con.geom[:n]
-            body_contact = bool((geoms == self._chassis_geom).any())
-            addr, dims = con.efc_address[:n], con.dim[:n]
-            if (dims == 3).all() and (addr >= 0).all():  # the scene's condim: 4 edges each
-                normal = d.efc_force[addr[:, None] + _EDGES].sum(axis=1)
+            geoms, addr = con.geom, con.efc_address
+            body_contact = self._chassis_geom in geoms
+            first = addr.item(0)
+            if self._condim3 and first >= 0 and addr.item(n - 1) == first + 4 * (n - 1):
+                # every contact in the solver, in order: their pyramids are consecutive rows
+                normal = d.efc_force[first : first + 4 * n].reshape(n, 4).sum(axis=1)
             else:
                 normal = np.array(
                     [
                         d.efc_force[a : a + 2 * (k - 1)].sum() if a >= 0 else 0.0
-                        for a, k in zip(addr, dims, strict=True)
+                        for a, k in zip(addr.tolist(), con.dim.tolist(), strict=True)
                     ]
                 )
-            # bin 0 collects the contacts that touch no wheel (index -1)
-            wheel = self._wheel_of_geom[geoms].max(axis=1) + 1
-            force = np.bincount(wheel, weights=normal, minlength=5)[1:]
-        power = float(np.abs(d.actuator_force * d.qvel[self._wheel_dofs]).sum())
+            # bin 0 collects the contacts that touch no wheel
+            force = np.bincount(self._bin_of_geom[geoms].max(axis=1), weights=normal, minlength=5)[1:]
+        qvel = d.qvel
+        power = sum(
+            abs(f * qvel.item(i))
+            for f, i in zip(d.actuator_force.tolist(), self._wheel_dof_list, strict=True)
+        )
         return RoverTruth(
             wheel_power=power,
             position=self.position(),
