@@ -119,7 +119,7 @@ class ZoeSim:
         self.nominal_mass = m.body_mass.copy()
         self.nominal_inertia = m.body_inertia.copy()
         self.ride_height = geometry.axle_drop + geometry.wheel_radius
-        self._warnings = np.zeros(len(self.data.warning), dtype=np.int64)
+        self._warnings = [0] * len(self.data.warning)  # MuJoCo's warning counters at the last check
         self._wheel_body_index = np.array(self._wheel_bodies)
         self._axle_of_wheel = np.array([self._axles[i // 2] for i in range(4)])
         # truth's bin of each geom's contacts: 1 + its wheel, 0 for a geom that is no wheel
@@ -202,7 +202,7 @@ class ZoeSim:
         n_settle = round(settle_time / m.opt.timestep)
         if n_settle:
             mujoco.mj_step(m, d, nstep=n_settle)
-        self._warnings[:] = 0
+        self._warnings = [0] * len(self._warnings)
         self._check_warnings()  # a start pose that already fails is a model bug: raise
         self.reset_references()
 
@@ -218,11 +218,13 @@ class ZoeSim:
         return np.asarray(self.data.xpos[self._wheel_body_index].copy())
 
     def _check_warnings(self) -> None:
-        numbers = np.asarray(self.data.warning.number, dtype=np.int64)
-        new = np.nonzero(numbers > self._warnings)[0]
+        numbers = self.data.warning.number.tolist()  # plain ints: one call, not three, per step
+        if numbers == self._warnings:
+            return
+        new = [i for i, (now, before) in enumerate(zip(numbers, self._warnings, strict=True)) if now > before]
         self._warnings = numbers
-        if new.size:
-            names = ", ".join(mujoco.mjtWarning(int(i)).name for i in new)
+        if new:
+            names = ", ".join(mujoco.mjtWarning(i).name for i in new)
             raise PhysicsError(f"MuJoCo warning {names} at t = {self.data.time:.3f} s")
 
     def step(self, wheel_rates: FloatArray) -> None:
