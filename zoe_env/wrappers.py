@@ -30,9 +30,9 @@ def dead_zone(correction: Any, deadband: float) -> NDArray[np.float32]:
 
     Corrections within ``deadband`` of zero become exactly zero, so that "leave the base alone" is
     an action an agent can take: a squashed Gaussian's mean is never exactly 0, and left and
-    right wheels 0.1 % apart turn Zoë by about 0.25° over the paper's 24 s ramp run
-    (2 x 0.001 x 0.15 m/s / B = 1.64 m, for 24 s). The rest is stretched back onto the full
-    range. ``deadband=0`` returns the correction unchanged.
+    right wheels 0.1 % apart turn Zoë, by differential-drive kinematics, at 2 x 0.001 x 0.15 m/s
+    / B (1.64 m) = 1.8e-4 rad/s: 0.6° over the paper's ramp run (9 m at 0.15 m/s, 60 s). The
+    rest is stretched back onto the full range. ``deadband=0`` returns the correction unchanged.
     """
     c: NDArray[np.float32] = np.asarray(correction, dtype=np.float32)
     if deadband == 0.0:

@@ -99,7 +99,7 @@ def parse_submission(spec: str) -> Submission:
         path = Path(parts[3])
         if not path.is_file():
             raise ValueError(f"SB3 model file not found: {path}")
-        _residual_options(parts)  # the scale must be a number, the mode a known one, ...
+        _residual_options(parts)  # scale, mode and deadband must parse
         digest = hashlib.sha256(_model_bytes(path) + spec.encode() + base.encode()).hexdigest()
         return Submission(f"residual_{parts[1]}:{path.stem}", spec, digest[:16])
     if spec.startswith("sb3:"):
