@@ -55,6 +55,13 @@ def drive(
 ) -> float:
     """Return ``env.step``/s over ``steps`` steps from ``reset(seed)``, under ``policy`` or random actions.
 
+    Only the steps are timed (with the policy's ``predict``): a reset inside the loop is not.
+    Random actions back Zoë off its start pad and end an episode within 100 steps on some seeds
+    (the map's edge is near), and Ant-v5 falls; a reset costs ten steps or more (terrain
+    generation, the settling physics) and the replayed physics has no resets in it, so timing
+    them would charge the env's overhead with work the ratio's denominator never does. Reset
+    time is its own figure (``reset_ms``).
+
     Random actions are drawn from a generator seeded by ``seed``, so a second call with the same
     arguments drives the same trajectory, bit for bit; with ``record`` it appends, for every step,
     MuJoCo's state before the step and the control the step applied (timing that call is moot).
@@ -65,23 +72,25 @@ def drive(
     actions = actions.astype(env.action_space.dtype)
     obs, _ = env.reset(seed=seed)
     first = True
-    start = time.perf_counter()
+    elapsed = 0.0
     for k in range(steps):
+        if record is not None:
+            state = np.empty(mujoco.mj_stateSize(m, _STATE))
+            mujoco.mj_getState(m, d, state, _STATE)
+        start = time.perf_counter()
         if policy is not None:
             action, _ = policy.predict(obs, episode_start=np.array([first]))
             first = False
         else:
             action = actions[k]
-        if record is not None:
-            state = np.empty(mujoco.mj_stateSize(m, _STATE))
-            mujoco.mj_getState(m, d, state, _STATE)
         obs, _, terminated, truncated, _ = env.step(action)
+        elapsed += time.perf_counter() - start
         if record is not None:
             record.append((state, d.ctrl.copy()))
         if terminated or truncated:
             obs, _ = env.reset()
             first = True
-    return steps / (time.perf_counter() - start)
+    return steps / elapsed
 
 
 def replay_step_rate(env: Any, record: list[tuple[Any, Any]]) -> float:
@@ -101,23 +110,27 @@ def replay_step_rate(env: Any, record: list[tuple[Any, Any]]) -> float:
 def overhead(env: Any, seconds: float, repeats: int, policy: Any = None) -> dict[str, float]:
     """Return raw and env rates and the overhead ratio = env step time / (frame_skip x raw step time).
 
-    The raw rate replays the very states the env stepped through (recorded in a second, untimed
-    drive of the same trajectory): on rough ground the physics costs more once the rover leaves
+    The raw rate replays the very states the env stepped through (recorded in an untimed drive of
+    the same trajectory): on rough ground the physics costs more once the rover leaves
     its flat start pad, and a raw loop that stayed on the pad would flatter the ratio's denominator.
+    The ratio is the median over repeats of each repeat's own ratio: a repeat's env drive and its
+    replay run back to back on the same trajectory, so a burst of machine noise (these machines
+    are shared) lands in one repeat's pair rather than on one side of a ratio of medians.
     """
     steps = max(1, round(seconds / env.unwrapped.dt))
-    raws, envs = [], []
-    for seed in range(repeats):  # interleaved: machine noise hits both alike
-        envs.append(drive(env, steps, seed, policy))
-        record: list[tuple[Any, Any]] = []
-        drive(env, steps, seed, policy, record)
-        raws.append(replay_step_rate(env, record))
-    raw, rate = statistics.median(raws), statistics.median(envs)
     skip = env.unwrapped.frame_skip
+    raws, envs, ratios = [], [], []
+    for seed in range(repeats):
+        record: list[tuple[Any, Any]] = []
+        drive(env, steps, seed, policy, record)  # untimed: the states to replay
+        envs.append(drive(env, steps, seed, policy))
+        raws.append(replay_step_rate(env, record))
+        ratios.append((1.0 / envs[-1]) / (skip / raws[-1]))
+    raw, rate = statistics.median(raws), statistics.median(envs)
     return {
         "raw_mj_step_per_s": raw,
         "env_step_per_s": rate,
-        "overhead_ratio": (1.0 / rate) / (skip / raw),
+        "overhead_ratio": statistics.median(ratios),
         "real_time_factor": rate * env.unwrapped.dt,
         "raw_real_time_factor": raw * env.unwrapped.model.opt.timestep,
     }
@@ -276,7 +289,7 @@ def wall_time(cmd: list[str]) -> float:
 
 def run(quick: bool, full: bool) -> dict[str, Any]:
     """Run every benchmark and return the results."""
-    seconds, repeats = (0.5, 1) if quick else (10.0, 3)  # simulated seconds per repeat
+    seconds, repeats = (0.5, 1) if quick else (10.0, 5)  # simulated seconds per repeat
     res: dict[str, Any] = {
         "machine": {
             "cpus": os.cpu_count(),
