@@ -175,12 +175,18 @@ def _vector_rate(make: Callable[[int], Any], n: int, steps: int) -> float:
 
 
 def vector_scaling(
-    env_id: str, seconds: float, env_kwargs: dict[str, Any] | None = None, raw: bool = True
+    env_id: str,
+    seconds: float,
+    env_kwargs: dict[str, Any] | None = None,
+    raw: bool = True,
+    repeats: int = 3,
 ) -> dict[str, Any]:
     """Return steps/s of 1 and 2 processes: raw physics (the ceiling), AsyncVectorEnv, SubprocVecEnv.
 
     The raw ceiling runs the bare mj_step loop in 1 and then 2 concurrent processes: no env, no
-    pipes, so its scaling is what the cores themselves give.
+    pipes, so its scaling is what the cores themselves give. Each vector env's scaling is the
+    median of ``repeats`` (1-process, 2-process) pairs run back to back, ``seconds / repeats``
+    of wall time each: one 1-process run of 4 s varied from 335 to 427 steps/s on this machine.
     """
     import multiprocessing as mp
 
@@ -194,7 +200,7 @@ def vector_scaling(
             with ctx.Pool(n) as pool:
                 out[f"raw_physics_{n}"] = sum(pool.map(_raw_physics_worker, [seconds] * n))
         out["raw_physics_scaling"] = out["raw_physics_2"] / out["raw_physics_1"]
-    steps = max(1, round(seconds * 400))  # about `seconds` of wall time per run at 400 steps/s
+    steps = max(2, round(seconds / repeats * 400))  # about seconds / repeats of wall time per run
 
     def asynchronous(n: int) -> Any:
         venv = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id, **kwargs)] * n, context="fork")
@@ -207,8 +213,12 @@ def vector_scaling(
         return venv
 
     for name, make in (("async_vector_env", asynchronous), ("subproc_vec_env", subprocess_vec)):
-        one, two = (_vector_rate(make, n, steps // n) for n in (1, 2))
-        out[f"{name}_1"], out[f"{name}_2"], out[f"{name}_scaling"] = one, two, two / one
+        ones, twos = [], []
+        for _ in range(repeats):
+            ones.append(_vector_rate(make, 1, steps))
+            twos.append(_vector_rate(make, 2, steps // 2))
+        out[f"{name}_1"], out[f"{name}_2"] = statistics.median(ones), statistics.median(twos)
+        out[f"{name}_scaling"] = statistics.median(b / a for a, b in zip(ones, twos, strict=True))
     best = max(("async_vector_env", "subproc_vec_env"), key=lambda k: out[f"{k}_scaling"])
     out["best"] = best
     out["one_process_steps_per_s"] = out[f"{best}_1"]
@@ -330,10 +340,11 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
         repeats + 2,
     )
     res["reset_ms"] = {eid: reset_ms(eid, 3 if quick else 15) for eid in zoe_env.ENV_IDS}
-    res["vector_scaling"] = vector_scaling("ZoeRough-v0", 2.0 if quick else 15.0)
+    pairs = 1 if quick else 3
+    res["vector_scaling"] = vector_scaling("ZoeRough-v0", 2.0 if quick else 15.0, repeats=pairs)
     # the configuration for training: no privileged truth in info to pickle and merge
     res["vector_scaling_info_truth_off"] = vector_scaling(
-        "ZoeRough-v0", 2.0 if quick else 15.0, {"info_truth": False}, raw=False
+        "ZoeRough-v0", 2.0 if quick else 15.0, {"info_truth": False}, raw=False, repeats=pairs
     )
     res["video_fps_480"] = video_fps(480, 480, 5 if quick else 40)
     res["memory"] = peak_memory_mb()
