@@ -318,6 +318,8 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
     )
     rough = ZoeEnv(terrain="rough")
     res["kinematic3d_in_loop"] = overhead(rough, seconds, repeats, Kinematic3D.for_env(rough))
+    lean = ZoeEnv(terrain="rough", info_truth=False)
+    res["kinematic3d_in_loop_info_truth_off"] = overhead(lean, seconds, repeats, Kinematic3D.for_env(lean))
     res["ant_v5"] = overhead(gym.make("Ant-v5"), seconds, repeats)
     number = 200 if quick else 2000
     pose = (0.2, 0.1, 0.05, 0.03)
@@ -362,16 +364,25 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
 
 def floors(res: dict[str, Any]) -> list[tuple[str, float, float, bool]]:
     """Return (name, measured, floor, holds) for each floor of issue 8."""
+    # each ratio with the default info (the privileged truth in it) and without (info_truth=False)
     rough = res["raw_and_env_per_preset"]["rough"]
+    lean = res["raw_and_env_per_preset"]["rough, info_truth=False"]
     rows = [
         ("overhead ratio, rough (<=)", rough["overhead_ratio"], FLOORS["overhead_ratio"]),
+        ("overhead ratio, rough, info_truth=False (<=)", lean["overhead_ratio"], FLOORS["overhead_ratio"]),
         (
             "overhead ratio with Kinematic3D (<=)",
             res["kinematic3d_in_loop"]["overhead_ratio"],
             FLOORS["overhead_ratio_kinematic3d"],
         ),
+        (
+            "overhead ratio with Kinematic3D, info_truth=False (<=)",
+            res["kinematic3d_in_loop_info_truth_off"]["overhead_ratio"],
+            FLOORS["overhead_ratio_kinematic3d"],
+        ),
         ("Algorithm 1, us per call (<=)", res["algorithm1_us"], FLOORS["algorithm1_us"]),
         ("reset ZoeRough-v0, ms (<=)", res["reset_ms"]["ZoeRough-v0"], FLOORS["reset_ms"]),
+        ("2-process scaling (>=)", res["vector_scaling"]["scaling"], FLOORS["two_process_scaling"]),
         (
             "2-process scaling, info_truth=False (>=)",
             res["vector_scaling_info_truth_off"]["scaling"],
@@ -395,6 +406,7 @@ def table(res: dict[str, Any]) -> str:
     for name, r in {
         **res["raw_and_env_per_preset"],
         "rough + Kinematic3D": res["kinematic3d_in_loop"],
+        "  the same, no truth": res["kinematic3d_in_loop_info_truth_off"],
         "Ant-v5 (peer)": res["ant_v5"],
     }.items():
         lines.append(
@@ -437,7 +449,7 @@ def table(res: dict[str, Any]) -> str:
     lines.append("")
     lines.append("floors:")
     for name, value, floor, ok in floors(res):
-        lines.append(f"  [{'ok' if ok else 'MISS'}] {name:<45} {value:9.2f}   floor {floor:g}")
+        lines.append(f"  [{'ok' if ok else 'MISS'}] {name:<54} {value:9.2f}   floor {floor:g}")
     return "\n".join(lines)
 
 

@@ -29,5 +29,9 @@ def test_benchmark_runner_quick(tmp_path):
         assert scaling[key] > 0
     assert res["vector_scaling_info_truth_off"]["env_kwargs"] == {"info_truth": False}
     assert "rough, info_truth=False" in res["raw_and_env_per_preset"]
+    assert res["kinematic3d_in_loop_info_truth_off"]["overhead_ratio"] > 0
+    # every floor is checked with the default info and without the truth
+    names = [f["name"] for f in res["floors"]]
+    assert sum("info_truth=False" in n for n in names) == 3 and len(names) == 10
     rough = res["raw_and_env_per_preset"]["rough"]
     assert rough["raw_real_time_factor"] > 0 and rough["real_time_factor"] > 0
