@@ -56,11 +56,11 @@ def drive(
     """Return ``env.step``/s over ``steps`` steps from ``reset(seed)``, under ``policy`` or random actions.
 
     Only the steps are timed (with the policy's ``predict``): a reset inside the loop is not.
-    Random actions back Zoë off its start pad and end an episode within 100 steps on some seeds
-    (the map's edge is near), and Ant-v5 falls; a reset costs ten steps or more (terrain
-    generation, the settling physics) and the replayed physics has no resets in it, so timing
-    them would charge the env's overhead with work the ratio's denominator never does. Reset
-    time is its own figure (``reset_ms``).
+    Random actions back Zoë off its start pad and end an episode within 140 steps on some seeds
+    (the map's edge is near), and Ant-v5 falls now and then; Zoë's reset costs ten steps
+    (terrain generation, the settling physics) and the replayed physics has no resets in it, so
+    timing them would charge the env's overhead with work the ratio's denominator never does.
+    Reset time is its own figure (``reset_ms``).
 
     Random actions are drawn from a generator seeded by ``seed``, so a second call with the same
     arguments drives the same trajectory, bit for bit; with ``record`` it appends, for every step,
