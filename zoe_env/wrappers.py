@@ -19,6 +19,12 @@ __all__ = ["RESIDUAL_MODES", "ResidualAction", "dead_zone", "residual_action"]
 RESIDUAL_MODES = ("add", "mul")
 
 
+def _check_mode(mode: str) -> str:
+    if mode not in RESIDUAL_MODES:
+        raise ValueError(f"mode must be one of {RESIDUAL_MODES}, got {mode!r}")
+    return mode
+
+
 def _check_deadband(deadband: float) -> float:
     if not (np.isfinite(deadband) and 0.0 <= deadband < 1.0):
         raise ValueError(f"deadband must be a number in [0, 1), got {deadband!r}")
@@ -54,8 +60,7 @@ def residual_action(
     deadband) returns the base action itself, bit for bit (``-0.0`` included), so that a zero
     residual drives exactly as its base policy.
     """
-    if mode not in RESIDUAL_MODES:
-        raise ValueError(f"mode must be one of {RESIDUAL_MODES}, got {mode!r}")
+    _check_mode(mode)
     b: NDArray[np.float32] = np.asarray(base, dtype=np.float32)
     c = dead_zone(correction, _check_deadband(deadband))
     if not np.any(c != 0.0):
@@ -95,9 +100,7 @@ class ResidualAction(
     ) -> None:
         super().__init__(env)
         self.deadband = _check_deadband(deadband)
-        if mode not in RESIDUAL_MODES:
-            raise ValueError(f"mode must be one of {RESIDUAL_MODES}, got {mode!r}")
-        self.mode = mode
+        self.mode = _check_mode(mode)
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be a finite number > 0, got {scale!r}")
         if not (np.isfinite(correction_cost) and correction_cost >= 0):
@@ -141,12 +144,12 @@ class ResidualAction(
             raise ValueError(f"the residual action must have shape (4,), got {correction.shape}")
         if not np.all(np.isfinite(correction)):
             raise ValueError(f"the residual action must be finite, got {correction.tolist()}")
-        combined = residual_action(self._base, correction, self.scale, self.mode, self.deadband)
+        applied = dead_zone(correction, self.deadband)  # once: for the action and for its cost
+        combined = residual_action(self._base, applied, self.scale, self.mode)
         obs, reward, terminated, truncated, info = self.env.step(combined)
         info["base_action"] = self._base.copy()
         if self.correction_cost > 0.0:
-            applied = dead_zone(correction, self.deadband).astype(np.float64)
-            cost = -self.correction_cost * float(np.sum((self.scale * applied) ** 2))
+            cost = -self.correction_cost * float(np.sum((self.scale * applied.astype(np.float64)) ** 2))
             info["reward_correction"] = cost
             reward = float(reward) + cost
         self._base = self._base_action(obs, False)
