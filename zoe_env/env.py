@@ -378,18 +378,20 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         if not self.info_truth:
             return info
         truth = self.sim.truth(state)
-        return {
-            **info,
-            "position": truth.position,
-            "yaw": truth.yaw,
-            "wheel_slip": truth.wheel_slip,
-            "slip_valid": truth.slip_valid,
-            "terrain_under_wheels": truth.terrain_under_wheels,
-            "wheel_centres": truth.wheel_centres,
-            "wheel_power": truth.wheel_power,
-            "contact_normal_force": truth.contact_normal_force,
-            "body_contact": truth.body_contact,
-        }
+        info.update(
+            {
+                "position": truth.position,
+                "yaw": truth.yaw,
+                "wheel_slip": truth.wheel_slip,
+                "slip_valid": truth.slip_valid,
+                "terrain_under_wheels": truth.terrain_under_wheels,
+                "wheel_centres": truth.wheel_centres,
+                "wheel_power": truth.wheel_power,
+                "contact_normal_force": truth.contact_normal_force,
+                "body_contact": truth.body_contact,
+            }
+        )
+        return info
 
 
 def _finite(name: str, value: Any) -> float:
