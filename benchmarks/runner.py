@@ -313,12 +313,10 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
         env = ZoeEnv(terrain=preset)
         res["raw_and_env_per_preset"][preset] = overhead(env, seconds, repeats)
         env.close()
-    res["raw_and_env_per_preset"]["rough, info_truth=False"] = overhead(
-        ZoeEnv(terrain="rough", info_truth=False), seconds, repeats
-    )
+    lean = ZoeEnv(terrain="rough", info_truth=False)  # every drive resets it with its own seed
+    res["raw_and_env_per_preset"]["rough, info_truth=False"] = overhead(lean, seconds, repeats)
     rough = ZoeEnv(terrain="rough")
     res["kinematic3d_in_loop"] = overhead(rough, seconds, repeats, Kinematic3D.for_env(rough))
-    lean = ZoeEnv(terrain="rough", info_truth=False)
     res["kinematic3d_in_loop_info_truth_off"] = overhead(lean, seconds, repeats, Kinematic3D.for_env(lean))
     res["ant_v5"] = overhead(gym.make("Ant-v5"), seconds, repeats)
     number = 200 if quick else 2000
@@ -418,20 +416,20 @@ def table(res: dict[str, Any]) -> str:
         f"Algorithm 1: {res['algorithm1_us']:.1f} us/call   Algorithm 2: {res['algorithm2_us']:.1f} us/call"
     )
     lines.append("reset (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in res["reset_ms"].items()))
+
+    def vector_classes(v: dict[str, Any]) -> str:
+        return ", ".join(
+            f"{label} {v[f'{key}_scaling']:.2f}x ({v[f'{key}_1']:.0f} -> {v[f'{key}_2']:.0f} steps/s)"
+            for label, key in (("AsyncVectorEnv", "async_vector_env"), ("SubprocVecEnv", "subproc_vec_env"))
+        )
+
     v = res["vector_scaling"]
     lines.append(
         f"2-process scaling: raw physics (the cores' ceiling) {v['raw_physics_scaling']:.2f}x, "
-        f"AsyncVectorEnv {v['async_vector_env_scaling']:.2f}x "
-        f"({v['async_vector_env_1']:.0f} -> {v['async_vector_env_2']:.0f} steps/s), "
-        f"SubprocVecEnv {v['subproc_vec_env_scaling']:.2f}x "
-        f"({v['subproc_vec_env_1']:.0f} -> {v['subproc_vec_env_2']:.0f} steps/s)"
+        + vector_classes(v)
     )
-    v = res["vector_scaling_info_truth_off"]
     lines.append(
-        f"2-process scaling with info_truth=False: AsyncVectorEnv {v['async_vector_env_scaling']:.2f}x "
-        f"({v['async_vector_env_1']:.0f} -> {v['async_vector_env_2']:.0f} steps/s), "
-        f"SubprocVecEnv {v['subproc_vec_env_scaling']:.2f}x "
-        f"({v['subproc_vec_env_1']:.0f} -> {v['subproc_vec_env_2']:.0f} steps/s)"
+        "2-process scaling with info_truth=False: " + vector_classes(res["vector_scaling_info_truth_off"])
     )
     lines.append(f"offscreen video 480x480 (step + render): {res['video_fps_480']:.1f} frames/s")
     mem = res["memory"]
