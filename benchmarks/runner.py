@@ -313,11 +313,14 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
         env = ZoeEnv(terrain=preset)
         res["raw_and_env_per_preset"][preset] = overhead(env, seconds, repeats)
         env.close()
-    lean = ZoeEnv(terrain="rough", info_truth=False)  # every drive resets it with its own seed
-    res["raw_and_env_per_preset"]["rough, info_truth=False"] = overhead(lean, seconds, repeats)
+    # the privileged truth in info is opt-in; what it costs is measured beside the default
+    truthful = ZoeEnv(terrain="rough", info_truth=True)  # every drive resets it with its own seed
+    res["raw_and_env_per_preset"]["rough, info_truth=True"] = overhead(truthful, seconds, repeats)
     rough = ZoeEnv(terrain="rough")
     res["kinematic3d_in_loop"] = overhead(rough, seconds, repeats, Kinematic3D.for_env(rough))
-    res["kinematic3d_in_loop_info_truth_off"] = overhead(lean, seconds, repeats, Kinematic3D.for_env(lean))
+    res["kinematic3d_in_loop_info_truth_on"] = overhead(
+        truthful, seconds, repeats, Kinematic3D.for_env(truthful)
+    )
     res["ant_v5"] = overhead(gym.make("Ant-v5"), seconds, repeats)
     number = 200 if quick else 2000
     pose = (0.2, 0.1, 0.05, 0.03)
@@ -342,9 +345,8 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
     res["reset_ms"] = {eid: reset_ms(eid, 3 if quick else 15) for eid in zoe_env.ENV_IDS}
     pairs = 1 if quick else 3
     res["vector_scaling"] = vector_scaling("ZoeRough-v0", 2.0 if quick else 15.0, repeats=pairs)
-    # the configuration for training: no privileged truth in info to pickle and merge
-    res["vector_scaling_info_truth_off"] = vector_scaling(
-        "ZoeRough-v0", 2.0 if quick else 15.0, {"info_truth": False}, raw=False, repeats=pairs
+    res["vector_scaling_info_truth_on"] = vector_scaling(
+        "ZoeRough-v0", 2.0 if quick else 15.0, {"info_truth": True}, raw=False, repeats=pairs
     )
     res["video_fps_480"] = video_fps(480, 480, 5 if quick else 40)
     res["memory"] = peak_memory_mb()
@@ -362,28 +364,28 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
 
 def floors(res: dict[str, Any]) -> list[tuple[str, float, float, bool]]:
     """Return (name, measured, floor, holds) for each floor of issue 8."""
-    # each ratio with the default info (the privileged truth in it) and without (info_truth=False)
+    # each ratio with the default info and with the opt-in privileged truth (info_truth=True)
     rough = res["raw_and_env_per_preset"]["rough"]
-    lean = res["raw_and_env_per_preset"]["rough, info_truth=False"]
+    truthful = res["raw_and_env_per_preset"]["rough, info_truth=True"]
     rows = [
         ("overhead ratio, rough (<=)", rough["overhead_ratio"], FLOORS["overhead_ratio"]),
-        ("overhead ratio, rough, info_truth=False (<=)", lean["overhead_ratio"], FLOORS["overhead_ratio"]),
+        ("overhead ratio, rough, info_truth=True (<=)", truthful["overhead_ratio"], FLOORS["overhead_ratio"]),
         (
             "overhead ratio with Kinematic3D (<=)",
             res["kinematic3d_in_loop"]["overhead_ratio"],
             FLOORS["overhead_ratio_kinematic3d"],
         ),
         (
-            "overhead ratio with Kinematic3D, info_truth=False (<=)",
-            res["kinematic3d_in_loop_info_truth_off"]["overhead_ratio"],
+            "overhead ratio with Kinematic3D, info_truth=True (<=)",
+            res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"],
             FLOORS["overhead_ratio_kinematic3d"],
         ),
         ("Algorithm 1, us per call (<=)", res["algorithm1_us"], FLOORS["algorithm1_us"]),
         ("reset ZoeRough-v0, ms (<=)", res["reset_ms"]["ZoeRough-v0"], FLOORS["reset_ms"]),
         ("2-process scaling (>=)", res["vector_scaling"]["scaling"], FLOORS["two_process_scaling"]),
         (
-            "2-process scaling, info_truth=False (>=)",
-            res["vector_scaling_info_truth_off"]["scaling"],
+            "2-process scaling, info_truth=True (>=)",
+            res["vector_scaling_info_truth_on"]["scaling"],
             FLOORS["two_process_scaling"],
         ),
         (
@@ -404,7 +406,7 @@ def table(res: dict[str, Any]) -> str:
     for name, r in {
         **res["raw_and_env_per_preset"],
         "rough + Kinematic3D": res["kinematic3d_in_loop"],
-        "  the same, no truth": res["kinematic3d_in_loop_info_truth_off"],
+        "  the same, truth on": res["kinematic3d_in_loop_info_truth_on"],
         "Ant-v5 (peer)": res["ant_v5"],
     }.items():
         lines.append(
@@ -429,7 +431,7 @@ def table(res: dict[str, Any]) -> str:
         + vector_classes(v)
     )
     lines.append(
-        "2-process scaling with info_truth=False: " + vector_classes(res["vector_scaling_info_truth_off"])
+        "2-process scaling with info_truth=True: " + vector_classes(res["vector_scaling_info_truth_on"])
     )
     lines.append(f"offscreen video 480x480 (step + render): {res['video_fps_480']:.1f} frames/s")
     mem = res["memory"]

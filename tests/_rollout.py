@@ -22,8 +22,11 @@ def _feed(h, value) -> None:
 
 
 def rollout_digest(env_id: str, seed: int, n_steps: int, **kwargs) -> str:
-    """Return a SHA-256 over every obs, reward, flag and info value of ``n_steps`` random steps."""
-    env = gym.make(env_id, **kwargs)
+    """Return a SHA-256 over every obs, reward, flag and info value of ``n_steps`` random steps.
+
+    The privileged truth is in ``info`` unless ``info_truth=False`` is passed: it is covered too.
+    """
+    env = gym.make(env_id, **{"info_truth": True, **kwargs})
     actions = np.random.default_rng(seed + 1000)
     h = hashlib.sha256()
     obs, info = env.reset(seed=seed)

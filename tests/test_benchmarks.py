@@ -27,11 +27,11 @@ def test_benchmark_runner_quick(tmp_path):
     scaling = res["vector_scaling"]
     for key in ("raw_physics_scaling", "async_vector_env_scaling", "subproc_vec_env_scaling"):
         assert scaling[key] > 0
-    assert res["vector_scaling_info_truth_off"]["env_kwargs"] == {"info_truth": False}
-    assert "rough, info_truth=False" in res["raw_and_env_per_preset"]
-    assert res["kinematic3d_in_loop_info_truth_off"]["overhead_ratio"] > 0
-    # every floor is checked with the default info and without the truth
+    assert res["vector_scaling_info_truth_on"]["env_kwargs"] == {"info_truth": True}
+    assert "rough, info_truth=True" in res["raw_and_env_per_preset"]
+    assert res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
+    # every ratio floor is checked with the default info and with the opt-in truth
     names = [f["name"] for f in res["floors"]]
-    assert sum("info_truth=False" in n for n in names) == 3 and len(names) == 10
+    assert sum("info_truth=True" in n for n in names) == 3 and len(names) == 10
     rough = res["raw_and_env_per_preset"]["rough"]
     assert rough["raw_real_time_factor"] > 0 and rough["real_time_factor"] > 0

@@ -201,12 +201,14 @@ def test_observation_reads_back_by_name():
     assert abs(fields["roll"]) < 0.01 and abs(fields["pitch"]) < 0.01  # flat start pad
 
 
-def test_truth_stays_out_of_the_observation():
-    env = gym.make("ZoeRough-v0").unwrapped
+def test_truth_stays_out_of_the_observation_and_is_opt_in():
+    env = gym.make("ZoeRough-v0", info_truth=True).unwrapped
     _, info = env.reset(seed=0)
     names = {f.name for f in interface.OBS_FIELDS}
     for key in ("wheel_slip", "terrain_under_wheels", "contact_normal_force", "position"):
         assert key in info and key not in names
+    _, lean = gym.make("ZoeRough-v0").reset(seed=0)  # the default info: no privileged truth
+    assert "wheel_slip" not in lean and "position" not in lean and "heading_error" in lean
 
 
 def test_noise_latency_and_randomisation_are_seeded():
@@ -238,8 +240,8 @@ def test_command_ranges_draw_a_command_per_reset_without_changing_the_terrain():
     assert float(first["command_speed"]) == speed and float(first["command_curvature"]) == curvature
 
 
-def test_info_truth_off_drops_the_truth_and_changes_nothing_else():
-    full, slim = ZoeEnv(terrain="rough"), ZoeEnv(terrain="rough", info_truth=False)
+def test_info_truth_adds_the_truth_and_changes_nothing_else():
+    full, slim = ZoeEnv(terrain="rough", info_truth=True), ZoeEnv(terrain="rough")
     a, info_a = full.reset(seed=4)
     b, info_b = slim.reset(seed=4)
     actions = np.random.default_rng(0).uniform(-1, 1, size=(30, 4)).astype(np.float32)

@@ -87,9 +87,10 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
     | `speed_range` | `None` | (low, high) commanded speed, m/s, drawn per reset (replaces `speed`) |
     | `curvature_range` | `None` | (low, high) commanded curvature 1/R̃, 1/m, drawn per reset (replaces |
     | | | `turn_radius`); for training policies that generalise over commands |
-    | `info_truth` | `True` | privileged truth in `info` (pose, slip, contacts, terrain under the wheels); |
-    | | | `False` keeps the reward terms and path errors only: a cheaper step, and much less |
-    | | | for a vector env to pickle and merge (2-process scaling 1.58× → 1.86× here) |
+    | `info_truth` | `False` | `True` adds privileged truth to `info` (pose, slip, contacts, terrain under |
+    | | | the wheels, wheel power), for analysis and scoring; off by default, `info` holds the |
+    | | | reward terms and path errors: the truth costs about 70 µs of Python per step, 3 % |
+    | | | of the physics (benchmarks/README.md), and more for a vector env to pickle |
     | `reject_invalid_actions` | `False` | NaN/inf actions hold the last command, reported in |
     | | | `info["action_rejected"]`, instead of raising `ValueError` |
     | `dh_robot_source` | `"truth"` | Δh_robot in the observation: `"truth"` (the sim's) or `"roll"` |
@@ -120,7 +121,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         mass_range: tuple[float, float] | None = None,
         speed_range: tuple[float, float] | None = None,
         curvature_range: tuple[float, float] | None = None,
-        info_truth: bool = True,
+        info_truth: bool = False,
         reject_invalid_actions: bool = False,
         dh_robot_source: str = "truth",
         render_mode: str | None = None,

@@ -53,7 +53,13 @@ def drive_flat(turn_radius: float, speed: float = 0.5, distance: float | None = 
     """
     if distance is None:
         distance = 20.0 if math.isinf(turn_radius) else 1.5 * math.pi * abs(turn_radius)
-    env = ZoeEnv(terrain=FIDELITY_GROUND, speed=speed, turn_radius=turn_radius, episode_length=distance)
+    env = ZoeEnv(
+        terrain=FIDELITY_GROUND,
+        speed=speed,
+        turn_radius=turn_radius,
+        episode_length=distance,
+        info_truth=True,  # position and slip
+    )
     policy = Kinematic2D.for_env(env)
     positions, slips, starts = [], [], []
 

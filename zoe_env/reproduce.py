@@ -115,7 +115,7 @@ def _make_controller(name: str, env: ZoeEnv) -> Kinematic2D | Kinematic3D:
 def run_episode(scenario: str, controller: str, seed: int) -> Episode:
     """Drive one traced episode of ``scenario`` with ``controller`` from terrain ``seed``."""
     spec = SCENARIOS[scenario]
-    env = ZoeEnv(**spec.env_kwargs)
+    env = ZoeEnv(**spec.env_kwargs, info_truth=True)  # yaw, slip and wheel centres for the figures
     policy = _make_controller(controller, env)
     rows: dict[str, list[Any]] = {
         k: []

@@ -58,6 +58,7 @@ class RoverEmulator:
 
         # the host decides when an episode ends; the emulated rover just keeps driving
         kwargs = {"episode_length": 1e6, "max_time": 1e6, **(env_kwargs or {})}
+        kwargs["info_truth"] = True  # the position the rover reports stands in for its localisation
         self.env = gym.make(env_id, **kwargs).unwrapped
         self.dt = float(self.env.dt)
         self.key = key
@@ -92,7 +93,7 @@ class RoverEmulator:
         from zoe_env.interface import read_observation
 
         f = read_observation(self._obs)
-        pos = self._info.get("position", np.zeros(3))
+        pos = self._info["position"]
         state = State(
             f["roll"],
             f["pitch"],

@@ -79,7 +79,7 @@ def run_episode(task: Task, limits: Limits | None = None) -> EpisodeRow:
     policy = _POLICIES.get(sub.spec)
     if policy is None:
         policy = _POLICIES[sub.spec] = PolicyProcess(sub.spec, limits.load, limits.step)
-    env = gym.make(sc.env_id, **sc.kwargs)
+    env = gym.make(sc.env_id, **{**sc.kwargs, "info_truth": True})  # wheel power, for the energy
     dt = float(env.unwrapped.dt)
     start = time.perf_counter()
     obs, info = env.reset(seed=task.seed)
