@@ -343,10 +343,12 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
         repeats + 2,
     )
     res["reset_ms"] = {eid: reset_ms(eid, 3 if quick else 15) for eid in zoe_env.ENV_IDS}
-    pairs = 1 if quick else 3
-    res["vector_scaling"] = vector_scaling("ZoeRough-v0", 2.0 if quick else 15.0, repeats=pairs)
+    # 5 (1, 2)-process pairs of about 4 s each: with 3 pairs of 2.5 s one run's scaling had come
+    # out 0.1 below another's minutes apart, on the same code
+    pairs, vector_seconds = (1, 2.0) if quick else (5, 20.0)
+    res["vector_scaling"] = vector_scaling("ZoeRough-v0", vector_seconds, repeats=pairs)
     res["vector_scaling_info_truth_on"] = vector_scaling(
-        "ZoeRough-v0", 2.0 if quick else 15.0, {"info_truth": True}, raw=False, repeats=pairs
+        "ZoeRough-v0", vector_seconds, {"info_truth": True}, raw=False, repeats=pairs
     )
     res["video_fps_480"] = video_fps(480, 480, 5 if quick else 40)
     res["memory"] = peak_memory_mb()
