@@ -147,23 +147,37 @@ def _points(trig: Sequence[Any], geometry: RoverGeometry) -> tuple[list[Any], li
     values may be floats (the control-loop fast path) or broadcastable arrays.
     """
     ctf, stf, ctr, s_tr, cpf, spf, cg, sg, cb, sb, ca, sa = trig
-    half_b = 0.5 * geometry.axle_width
     half_l = 0.5 * geometry.length
+    body = (cg, sg, cb, sb, ca, sa)
+    fx, fy, fz = _axle_points(ctf, stf, spf, half_l, cpf, body, geometry)
+    rx, ry, rz = _axle_points(ctr, s_tr, -spf, -half_l, cpf, body, geometry)  # rear roll = -front
+    return fx + rx, fy + ry, fz + rz
+
+
+def _axle_points(
+    ct: Any, st: Any, sp: Any, jy: float, cpf: Any, body: Sequence[Any], geometry: RoverGeometry
+) -> tuple[list[Any], list[Any], list[Any]]:
+    """Return (xs, ys, zs) of one axle's left and right wheel points, eqs. (5)-(7).
+
+    ``ct``, ``st`` are cos and sin of the axle's steer, ``sp`` the sine of its roll, ``jy`` its
+    joint's y, ``cpf`` the cosine of the roll; ``body`` holds cos and sin of roll, pitch and yaw.
+    """
+    cg, sg, cb, sb, ca, sa = body
+    half_b = 0.5 * geometry.axle_width
     h = geometry.joint_to_contact
     xs, ys, zs = [], [], []
-    for ct, st, sp, jy in ((ctf, stf, spf, half_l), (ctr, s_tr, -spf, -half_l)):  # rear roll = -front
-        for sx in (-half_b, half_b):  # left, right
-            # eq. (6) applied to eq. (5): Rot_y(φ) Rot_z(θ) (sx, 0, -h) + (0, jy, 0)
-            px = cpf * sx * ct - sp * h
-            py = sx * st + jy
-            pz = -sp * sx * ct - cpf * h
-            # eq. (7): Rot_z(α) Rot_x(β) Rot_y(γ)
-            qx = cg * px + sg * pz
-            qz = -sg * px + cg * pz
-            ry = cb * py - sb * qz
-            xs.append(ca * qx - sa * ry)
-            ys.append(sa * qx + ca * ry)
-            zs.append(sb * py + cb * qz)
+    for sx in (-half_b, half_b):  # left, right
+        # eq. (6) applied to eq. (5): Rot_y(φ) Rot_z(θ) (sx, 0, -h) + (0, jy, 0)
+        px = cpf * sx * ct - sp * h
+        py = sx * st + jy
+        pz = -sp * sx * ct - cpf * h
+        # eq. (7): Rot_z(α) Rot_x(β) Rot_y(γ)
+        qx = cg * px + sg * pz
+        qz = -sg * px + cg * pz
+        ry = cb * py - sb * qz
+        xs.append(ca * qx - sa * ry)
+        ys.append(sa * qx + ca * ry)
+        zs.append(sb * py + cb * qz)
     return xs, ys, zs
 
 
@@ -370,24 +384,21 @@ def alpha_minus_psi(points: ArrayLike) -> float:
     return _skew(p[:, 0].tolist(), p[:, 1].tolist(), p[:, 2].tolist())
 
 
+_Axle = tuple[list[float], list[float], list[float]]
+
+
 def _heading_error(
-    x0: float,
-    x1: float,
-    nominal: float,
-    phi: float,
-    trig: tuple[float, float, float, float],
-    fixed_skew: float | None,
-    geometry: RoverGeometry,
+    front: _Axle, rear: _Axle, nominal: float, fixed_skew: float | None
 ) -> tuple[float, float, float]:
-    """Return (e_front, e_rear, α - ψ) for the iterate (x0, x1), eqs. (10)-(11)."""
-    xs, ys, zs = _level_points(x0, x1, phi, *trig, geometry)
+    """Return (e_front, e_rear, α - ψ) for the axles' level wheel points, eqs. (10)-(11)."""
+    xs, ys, zs = front[0] + rear[0], front[1] + rear[1], front[2] + rear[2]
     skew = _skew(xs, ys, zs) if fixed_skew is None else fixed_skew
     ca, sa = math.cos(skew), math.sin(skew)
     # eq. (10): rotate into the heading frame; only x and y matter for eq. (11)
-    rx = [ca * xi - sa * yi for xi, yi in zip(xs, ys, strict=True)]
-    ry = [sa * xi + ca * yi for xi, yi in zip(xs, ys, strict=True)]
-    psi_f = math.atan2(ry[1] - ry[0], rx[1] - rx[0])
-    psi_r = math.atan2(ry[3] - ry[2], rx[3] - rx[2])
+    x0, x1, x2, x3 = xs
+    y0, y1, y2, y3 = ys
+    psi_f = math.atan2((sa * x1 + ca * y1) - (sa * x0 + ca * y0), (ca * x1 - sa * y1) - (ca * x0 - sa * y0))
+    psi_r = math.atan2((sa * x3 + ca * y3) - (sa * x2 + ca * y2), (ca * x3 - sa * y3) - (ca * x2 - sa * y2))
     return nominal - psi_f, -nominal - psi_r, skew
 
 
@@ -419,24 +430,35 @@ def compensated_steer_angles(
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
     if max_iter < 0:
         raise ValueError(f"max_iter must be >= 0, got {max_iter!r}")
-    trig = (math.cos(gamma), math.sin(gamma), math.cos(beta), math.sin(beta))
+    # the level body (α = 0): the same points as _level_points, one axle at a time, so that each
+    # Jacobian column recomputes only the axle whose steer it moves
+    body = (math.cos(gamma), math.sin(gamma), math.cos(beta), math.sin(beta), 1.0, 0.0)
+    cpf, spf = math.cos(phi), math.sin(phi)
+    half_l = 0.5 * geometry.length
     x0, x1 = nominal, -nominal
     h = JACOBIAN_STEP
 
-    def err(a: float, b: float) -> tuple[float, float, float]:
-        return _heading_error(a, b, nominal, phi, trig, fixed, geometry)
+    def front(a: float) -> _Axle:
+        return _axle_points(math.cos(a), math.sin(a), spf, half_l, cpf, body, geometry)
 
-    e0, e1, skew = err(x0, x1)
+    def rear(b: float) -> _Axle:
+        return _axle_points(math.cos(b), math.sin(b), -spf, -half_l, cpf, body, geometry)
+
+    def err(f: _Axle, r: _Axle) -> tuple[float, float, float]:
+        return _heading_error(f, r, nominal, fixed)
+
+    f0, r1 = front(x0), rear(x1)
+    e0, e1, skew = err(f0, r1)
     for k in range(max_iter + 1):
         residual = max(abs(e0), abs(e1))
         if residual < tol:
             return SteerSolution(x0, x1, skew, k, residual)
         if k == max_iter:
             break
-        p0, p1, _ = err(x0 + h, x1)
-        m0, m1, _ = err(x0 - h, x1)
-        q0, q1, _ = err(x0, x1 + h)
-        n0, n1, _ = err(x0, x1 - h)
+        p0, p1, _ = err(front(x0 + h), r1)
+        m0, m1, _ = err(front(x0 - h), r1)
+        q0, q1, _ = err(f0, rear(x1 + h))
+        n0, n1, _ = err(f0, rear(x1 - h))
         j00, j10 = (p0 - m0) / (2 * h), (p1 - m1) / (2 * h)
         j01, j11 = (q0 - n0) / (2 * h), (q1 - n1) / (2 * h)
         det = j00 * j11 - j01 * j10
@@ -446,7 +468,8 @@ def compensated_steer_angles(
         # x <- x - J^-1 e
         x0 -= (j11 * e0 - j01 * e1) / det
         x1 -= (-j10 * e0 + j00 * e1) / det
-        e0, e1, skew = err(x0, x1)
+        f0, r1 = front(x0), rear(x1)
+        e0, e1, skew = err(f0, r1)
     last = SteerSolution(x0, x1, skew, max_iter, max(abs(e0), abs(e1)))
     raise ConvergenceError(
         f"Algorithm 1 did not converge in {max_iter} iterations "
