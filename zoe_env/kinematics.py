@@ -395,10 +395,14 @@ def _heading_error(
     skew = _skew(xs, ys, zs) if fixed_skew is None else fixed_skew
     ca, sa = math.cos(skew), math.sin(skew)
     # eq. (10): rotate into the heading frame; only x and y matter for eq. (11)
-    x0, x1, x2, x3 = xs
-    y0, y1, y2, y3 = ys
-    psi_f = math.atan2((sa * x1 + ca * y1) - (sa * x0 + ca * y0), (ca * x1 - sa * y1) - (ca * x0 - sa * y0))
-    psi_r = math.atan2((sa * x3 + ca * y3) - (sa * x2 + ca * y2), (ca * x3 - sa * y3) - (ca * x2 - sa * y2))
+    (fl_x, fr_x), (fl_y, fr_y) = front[0], front[1]
+    (rl_x, rr_x), (rl_y, rr_y) = rear[0], rear[1]
+    psi_f = math.atan2(
+        (sa * fr_x + ca * fr_y) - (sa * fl_x + ca * fl_y), (ca * fr_x - sa * fr_y) - (ca * fl_x - sa * fl_y)
+    )
+    psi_r = math.atan2(
+        (sa * rr_x + ca * rr_y) - (sa * rl_x + ca * rl_y), (ca * rr_x - sa * rr_y) - (ca * rl_x - sa * rl_y)
+    )
     return nominal - psi_f, -nominal - psi_r, skew
 
 
