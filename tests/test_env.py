@@ -240,6 +240,33 @@ def test_command_ranges_draw_a_command_per_reset_without_changing_the_terrain():
     assert float(first["command_speed"]) == speed and float(first["command_curvature"]) == curvature
 
 
+def _same(a, b) -> bool:
+    """Bitwise equality of two info dicts' values (arrays, floats, flags)."""
+    return a.keys() == b.keys() and all(np.asarray(a[k]).tobytes() == np.asarray(b[k]).tobytes() for k in a)
+
+
+def test_a_reset_reuses_an_earlier_settle_bit_for_bit():
+    """The settled start state is kept; a later reset on the same pad copies it instead of
+    stepping 0.5 s of physics, and the episode is bit for bit the one a fresh settle gives."""
+    cached, fresh = ZoeEnv(terrain="rough", info_truth=True), ZoeEnv(terrain="rough", info_truth=True)
+    actions = np.random.default_rng(7).uniform(-0.2, 0.6, size=(40, 4)).astype(np.float32)
+    for seed in (0, 1, 2):
+        fresh.sim._settled.clear()  # every reset of this one settles anew
+        a, info_a = cached.reset(seed=seed)
+        b, info_b = fresh.reset(seed=seed)
+        assert a.tobytes() == b.tobytes() and _same(info_a, info_b)
+        for action in actions:
+            a, ra, ta, ua, info_a = cached.step(action)
+            b, rb, tb, ub, info_b = fresh.step(action)
+            assert a.tobytes() == b.tobytes() and (ra, ta, ua) == (rb, tb, ub) and _same(info_a, info_b)
+    assert cached.sim.settle_cache_hits == 2 and fresh.sim.settle_cache_hits == 0
+    # another friction is another settle: never served from the cache
+    varied = ZoeEnv(terrain="rough", friction_range=(0.7, 1.3))
+    for seed in (0, 1, 2):
+        varied.reset(seed=seed)
+    assert varied.sim.settle_cache_hits == 0
+
+
 def test_info_truth_adds_the_truth_and_changes_nothing_else():
     full, slim = ZoeEnv(terrain="rough", info_truth=True), ZoeEnv(terrain="rough")
     a, info_a = full.reset(seed=4)

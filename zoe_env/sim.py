@@ -32,6 +32,13 @@ C_PAPER_FROM_MUJOCO = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.
 _DROP_MARGIN = 0.002
 # Below this rim speed (m/s) slip is undefined; info reports NaN-free 0.0 and a flag.
 _SLIP_MIN_RIM_SPEED = 0.02
+# Settled start states kept per sim (see ZoeSim.reset), and how far (m) beyond the steering
+# joints' half-spacing the terrain is compared: MuJoCo's heightfield collision reads only the
+# cells under each geom's bounding box, and a wheel (Rw 0.325 m, MJCF) reaches 1.28 m from the
+# chassis origin, the rover moving by millimetres while it settles; 0.5 m adds a 10 cm cell
+# and the rounding of the patch's edges to the grid.
+_SETTLE_CACHE_SIZE = 4
+_SETTLE_PATCH_MARGIN = 0.5
 
 
 class PhysicsError(RuntimeError):
@@ -132,6 +139,8 @@ class ZoeSim:
         self._rot = np.empty(9)  # read_state's rotation buffer
         self._prev_z = 0.0
         self.control_dt = m.opt.timestep * self.frame_skip
+        self._settled: dict[bytes, Any] = {}  # what decides a settle -> the MjData after it
+        self.settle_cache_hits = 0
 
     def _sensor_adr(self, name: str) -> int:
         sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name)
@@ -188,23 +197,56 @@ class ZoeSim:
         if self.heightfield is None:
             raise RuntimeError("set_terrain() must be called before reset()")
         m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        ground = max(
-            self.heightfield.height_at(x + dx, y + dy)
-            for dx in (-0.5 * self.geometry.length, 0.5 * self.geometry.length)
-            for dy in (-0.5 * self.geometry.axle_width, 0.5 * self.geometry.axle_width)
-        )
-        a = self._free_qpos
-        d.qpos[a : a + 3] = (x, y, ground + self.ride_height + _DROP_MARGIN)
-        d.qpos[a + 3 : a + 7] = (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
-        mujoco.mj_forward(m, d)
-        d.ctrl[:] = 0.0
         n_settle = round(settle_time / m.opt.timestep)
-        if n_settle:
-            mujoco.mj_step(m, d, nstep=n_settle)
+        key = self._settle_key(x, y, yaw, n_settle)
+        cached = self._settled.get(key)
+        if cached is not None:
+            # the same terrain under the rover, the same model and start: the same settle, bit
+            # for bit (tests/test_env.py compares); 0.05 ms instead of 250 physics steps
+            mujoco.mj_copyData(d, m, cached)
+            self.settle_cache_hits += 1
+        else:
+            mujoco.mj_resetData(m, d)
+            ground = max(
+                self.heightfield.height_at(x + dx, y + dy)
+                for dx in (-0.5 * self.geometry.length, 0.5 * self.geometry.length)
+                for dy in (-0.5 * self.geometry.axle_width, 0.5 * self.geometry.axle_width)
+            )
+            a = self._free_qpos
+            d.qpos[a : a + 3] = (x, y, ground + self.ride_height + _DROP_MARGIN)
+            d.qpos[a + 3 : a + 7] = (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+            mujoco.mj_forward(m, d)
+            d.ctrl[:] = 0.0
+            if n_settle:
+                mujoco.mj_step(m, d, nstep=n_settle)
+            if len(self._settled) >= _SETTLE_CACHE_SIZE:
+                self._settled.pop(next(iter(self._settled)))  # the oldest
+            self._settled[key] = copy = mujoco.MjData(m)
+            mujoco.mj_copyData(copy, m, d)
         self._warnings = [0] * len(self._warnings)
         self._check_warnings()  # a start pose that already fails is a model bug: raise
         self.reset_references()
+
+    def _settle_key(self, x: float, y: float, yaw: float, n_settle: int) -> bytes:
+        """Return what decides the settle at (x, y, yaw): the start, the model's randomised
+        parameters and the heightfield cells within ``_SETTLE_PATCH_MARGIN`` of the footprint."""
+        cfg, m = self.terrain_config, self.model
+        nrow, ncol = cfg.shape
+        reach = 0.5 * max(self.geometry.length, self.geometry.axle_width) + _SETTLE_PATCH_MARGIN
+        cols = [round((v + 0.5 * cfg.length) / cfg.length * (ncol - 1)) for v in (x - reach, x + reach)]
+        rows = [round((v + 0.5 * cfg.width) / cfg.width * (nrow - 1)) for v in (y - reach, y + reach)]
+        j0, j1 = max(0, cols[0]), min(ncol, cols[1] + 1)
+        i0, i1 = max(0, rows[0]), min(nrow, rows[1] + 1)
+        patch = m.hfield_data.reshape(nrow, ncol)[i0:i1, j0:j1]
+        return b"".join(
+            (
+                np.array([x, y, yaw, n_settle, i0, i1, j0, j1], dtype=np.float64).tobytes(),
+                patch.tobytes(),
+                m.geom_friction.tobytes(),
+                m.body_mass.tobytes(),
+                m.body_inertia.tobytes(),
+            )
+        )
 
     def reset_references(self) -> None:
         """Take the current state as the reference of the next encoder rates and height change."""
