@@ -136,12 +136,18 @@ def overhead(env: Any, seconds: float, repeats: int, policy: Any = None) -> dict
     }
 
 
-def reset_ms(env_id: str, repeats: int) -> float:
-    """Return the median time (ms) of ``reset`` with terrain generation, new seed each time."""
+def reset_ms(env_id: str, repeats: int, settle: bool = False) -> float:
+    """Return the median time (ms) of ``reset`` with terrain generation, new seed each time.
+
+    After the first reset the settled start state comes from the sim's cache (the same pad
+    every seed); ``settle=True`` empties the cache before each reset: the first reset's cost.
+    """
     env = gym.make(env_id)
     env.reset(seed=0)
     times = []
     for seed in range(1, repeats + 1):
+        if settle:
+            env.unwrapped.sim.clear_settle_cache()
         start = time.perf_counter()
         env.reset(seed=seed)
         times.append((time.perf_counter() - start) * 1e3)
@@ -343,6 +349,9 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
         repeats + 2,
     )
     res["reset_ms"] = {eid: reset_ms(eid, 3 if quick else 15) for eid in zoe_env.ENV_IDS}
+    res["reset_settling_ms"] = {
+        eid: reset_ms(eid, 3 if quick else 15, settle=True) for eid in zoe_env.ENV_IDS
+    }
     # 5 (1, 2)-process pairs of about 4 s each: with 3 pairs of 2.5 s one run's scaling had come
     # out 0.1 below another's minutes apart, on the same code
     pairs, vector_seconds = (1, 2.0) if quick else (5, 20.0)
@@ -384,6 +393,11 @@ def floors(res: dict[str, Any]) -> list[tuple[str, float, float, bool]]:
         ),
         ("Algorithm 1, us per call (<=)", res["algorithm1_us"], FLOORS["algorithm1_us"]),
         ("reset ZoeRough-v0, ms (<=)", res["reset_ms"]["ZoeRough-v0"], FLOORS["reset_ms"]),
+        (
+            "first reset ZoeRough-v0 (settling), ms (<=)",
+            res["reset_settling_ms"]["ZoeRough-v0"],
+            FLOORS["reset_ms"],
+        ),
         ("2-process scaling (>=)", res["vector_scaling"]["scaling"], FLOORS["two_process_scaling"]),
         (
             "2-process scaling, info_truth=True (>=)",
@@ -420,6 +434,10 @@ def table(res: dict[str, Any]) -> str:
         f"Algorithm 1: {res['algorithm1_us']:.1f} us/call   Algorithm 2: {res['algorithm2_us']:.1f} us/call"
     )
     lines.append("reset (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in res["reset_ms"].items()))
+    lines.append(
+        "  the first, settling the rover (ms): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in res["reset_settling_ms"].items())
+    )
 
     def vector_classes(v: dict[str, Any]) -> str:
         return ", ".join(

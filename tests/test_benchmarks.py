@@ -32,6 +32,7 @@ def test_benchmark_runner_quick(tmp_path):
     assert res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
     # every ratio floor is checked with the default info and with the opt-in truth
     names = [f["name"] for f in res["floors"]]
-    assert sum("info_truth=True" in n for n in names) == 3 and len(names) == 10
+    assert sum("info_truth=True" in n for n in names) == 3 and len(names) == 11
+    assert res["reset_settling_ms"]["ZoeRough-v0"] > 0 and res["reset_ms"]["ZoeRough-v0"] > 0
     rough = res["raw_and_env_per_preset"]["rough"]
     assert rough["raw_real_time_factor"] > 0 and rough["real_time_factor"] > 0

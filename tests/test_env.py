@@ -251,7 +251,7 @@ def test_a_reset_reuses_an_earlier_settle_bit_for_bit():
     cached, fresh = ZoeEnv(terrain="rough", info_truth=True), ZoeEnv(terrain="rough", info_truth=True)
     actions = np.random.default_rng(7).uniform(-0.2, 0.6, size=(40, 4)).astype(np.float32)
     for seed in (0, 1, 2):
-        fresh.sim._settled.clear()  # every reset of this one settles anew
+        fresh.sim.clear_settle_cache()  # every reset of this one settles anew
         a, info_a = cached.reset(seed=seed)
         b, info_b = fresh.reset(seed=seed)
         assert a.tobytes() == b.tobytes() and _same(info_a, info_b)

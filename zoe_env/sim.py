@@ -227,6 +227,10 @@ class ZoeSim:
         self._check_warnings()  # a start pose that already fails is a model bug: raise
         self.reset_references()
 
+    def clear_settle_cache(self) -> None:
+        """Forget the settled start states: the next :meth:`reset` steps its settle again."""
+        self._settled.clear()
+
     def _settle_key(self, x: float, y: float, yaw: float, n_settle: int) -> bytes:
         """Return what decides the settle at (x, y, yaw): the start, the model's randomised
         parameters and the heightfield cells within ``_SETTLE_PATCH_MARGIN`` of the footprint."""
