@@ -193,7 +193,13 @@ class ZoeSim:
     # -- state -----------------------------------------------------------------
 
     def reset(self, x: float, y: float, yaw: float = 0.0, settle_time: float = 0.5) -> None:
-        """Place the rover at (x, y) (MuJoCo world, m) facing ``yaw`` (rad) and let it settle."""
+        """Place the rover at (x, y) (MuJoCo world, m) facing ``yaw`` (rad) and let it settle.
+
+        A settle this sim has already run (the same start, friction, mass and terrain around the
+        footprint) is copied back instead of stepped again: the same state, bit for bit. The key
+        covers what :meth:`set_terrain`, :meth:`set_friction_scale` and :meth:`set_mass_scale`
+        change; after editing ``self.model`` any other way, call :meth:`clear_settle_cache`.
+        """
         if self.heightfield is None:
             raise RuntimeError("set_terrain() must be called before reset()")
         m, d = self.model, self.data
@@ -221,8 +227,8 @@ class ZoeSim:
                 mujoco.mj_step(m, d, nstep=n_settle)
             if len(self._settled) >= _SETTLE_CACHE_SIZE:
                 self._settled.pop(next(iter(self._settled)))  # the oldest
-            self._settled[key] = copy = mujoco.MjData(m)
-            mujoco.mj_copyData(copy, m, d)
+            self._settled[key] = settled = mujoco.MjData(m)
+            mujoco.mj_copyData(settled, m, d)
         self._warnings = [0] * len(self._warnings)
         self._check_warnings()  # a start pose that already fails is a model bug: raise
         self.reset_references()
