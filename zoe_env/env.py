@@ -89,7 +89,7 @@ class ZoeEnv(gym.Env[FloatArray, NDArray[np.float32]]):
     | | | `turn_radius`); for training policies that generalise over commands |
     | `info_truth` | `False` | `True` adds privileged truth to `info` (pose, slip, contacts, terrain under |
     | | | the wheels, wheel power), for analysis and scoring; off by default, `info` holds the |
-    | | | reward terms and path errors: the truth costs about 70 µs of Python per step, 3 % |
+    | | | reward terms and path errors: the truth costs about 65 µs of Python per step, 3 % |
     | | | of the physics (benchmarks/README.md), and more for a vector env to pickle |
     | `reject_invalid_actions` | `False` | NaN/inf actions hold the last command, reported in |
     | | | `info["action_rejected"]`, instead of raising `ValueError` |

@@ -225,10 +225,12 @@ class ZoeSim:
             d.ctrl[:] = 0.0
             if n_settle:
                 mujoco.mj_step(m, d, nstep=n_settle)
-            if len(self._settled) >= _SETTLE_CACHE_SIZE:
-                self._settled.pop(next(iter(self._settled)))  # the oldest
-            self._settled[key] = settled = mujoco.MjData(m)
+            # the oldest entry's MjData is overwritten rather than a new one allocated (0.4 ms):
+            # randomised friction or mass make every reset a miss
+            full = len(self._settled) >= _SETTLE_CACHE_SIZE
+            settled = self._settled.pop(next(iter(self._settled))) if full else mujoco.MjData(m)
             mujoco.mj_copyData(settled, m, d)
+            self._settled[key] = settled
         self._warnings = [0] * len(self._warnings)
         self._check_warnings()  # a start pose that already fails is a model bug: raise
         self.reset_references()
