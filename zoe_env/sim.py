@@ -245,10 +245,9 @@ class ZoeSim:
         cfg, m = self.terrain_config, self.model
         nrow, ncol = cfg.shape
         reach = 0.5 * max(self.geometry.length, self.geometry.axle_width) + _SETTLE_PATCH_MARGIN
-        cols = [round((v + 0.5 * cfg.length) / cfg.length * (ncol - 1)) for v in (x - reach, x + reach)]
-        rows = [round((v + 0.5 * cfg.width) / cfg.width * (nrow - 1)) for v in (y - reach, y + reach)]
-        j0, j1 = max(0, cols[0]), min(ncol, cols[1] + 1)
-        i0, i1 = max(0, rows[0]), min(nrow, rows[1] + 1)
+        (u0, v0), (u1, v1) = cfg.cell_coords(x - reach, y - reach), cfg.cell_coords(x + reach, y + reach)
+        j0, j1 = max(0, round(u0)), min(ncol, round(u1) + 1)
+        i0, i1 = max(0, round(v0)), min(nrow, round(v1) + 1)
         patch = m.hfield_data.reshape(nrow, ncol)[i0:i1, j0:j1]
         return b"".join(
             (

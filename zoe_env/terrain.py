@@ -77,6 +77,14 @@ class TerrainConfig:
         """Return the rover's start x (m) in the heightfield's centred frame."""
         return -0.5 * self.length + self.start_offset
 
+    def cell_coords(self, x: float, y: float) -> tuple[float, float]:
+        """Return the fractional (column, row) of the point (x, y) m: (0, 0) is the map's -x, -y corner."""
+        nrow, ncol = self.shape
+        return (
+            (x + 0.5 * self.length) / self.length * (ncol - 1),
+            (y + 0.5 * self.width) / self.width * (nrow - 1),
+        )
+
     def grid(self) -> tuple[FloatArray, FloatArray]:
         """Return the x (ncol,) and y (nrow,) coordinates (m) of the grid."""
         nrow, ncol = self.shape
@@ -261,8 +269,7 @@ class Heightfield:
         """Return the height (m) at (x, y) by bilinear interpolation; outside the map raises."""
         cfg = self.config
         nrow, ncol = self.heights.shape
-        u = (x + 0.5 * cfg.length) / cfg.length * (ncol - 1)
-        v = (y + 0.5 * cfg.width) / cfg.width * (nrow - 1)
+        u, v = cfg.cell_coords(x, y)
         if not (0.0 <= u <= ncol - 1 and 0.0 <= v <= nrow - 1):
             raise ValueError(f"point ({x:.3f}, {y:.3f}) m lies outside the {cfg.length} x {cfg.width} m map")
         j, i = min(int(u), ncol - 2), min(int(v), nrow - 2)
