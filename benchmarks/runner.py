@@ -25,6 +25,7 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
 import zoe_env
 from zoe_env import kinematics
@@ -50,33 +51,36 @@ def _median(fn: Callable[[], float], repeats: int) -> float:
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads, warm start included
 
 
-def drive(
-    env: Any, steps: int, seed: int, policy: Any = None, record: list[tuple[Any, Any]] | None = None
-) -> float:
-    """Return ``env.step``/s over ``steps`` steps from ``reset(seed)``, under ``policy`` or random actions.
+def drive(env: Any, steps: int, seed: int, policy: Any = None) -> tuple[float, float]:
+    """Return (``env.step``/s, raw ``mj_step``/s) over ``steps`` steps from ``reset(seed)``, under
+    ``policy`` or random actions, the two timed in turns, step by step.
 
-    Only the steps are timed (with the policy's ``predict``): a reset inside the loop is not.
-    Random actions back Zoë off its start pad and end an episode within 140 steps on some seeds
-    (the map's edge is near), and Ant-v5 falls now and then; Zoë's reset costs ten steps
-    (terrain generation, the settling physics) and the replayed physics has no resets in it, so
-    timing them would charge the env's overhead with work the ratio's denominator never does.
-    Reset time is its own figure (``reset_ms``).
+    After each timed ``env.step`` (with the policy's ``predict``), the physics of that same step
+    runs again, timed, with no Python env around it: MuJoCo's state before the step is restored
+    with the control the step applied, ``frame_skip`` bare ``mj_step`` calls follow, and the state
+    after the env's step is put back, so the env drives on exactly as it would alone (bit for bit:
+    MuJoCo is deterministic, and mjSTATE_INTEGRATION is everything ``mj_step`` reads). The raw
+    rate is thus measured on the very states the env stepped through (on rough ground the physics
+    costs more once the rover leaves its flat start pad; a raw loop that stayed on the pad would
+    flatter the ratio's denominator), and a burst of machine noise (these machines are shared)
+    falls on both sides of the ratio instead of on one.
 
-    Random actions are drawn from a generator seeded by ``seed``, so a second call with the same
-    arguments drives the same trajectory, bit for bit; with ``record`` it appends, for every step,
-    MuJoCo's state before the step and the control the step applied (timing that call is moot).
+    Only the steps are timed: a reset inside the loop is not. Random actions back Zoë off its
+    start pad and end an episode within 140 steps on some seeds (the map's edge is near), and
+    Ant-v5 falls now and then; reset time is its own figure (``reset_ms``). Random actions are
+    drawn from a generator seeded by ``seed``: the same arguments drive the same trajectory.
     """
     u = env.unwrapped
-    m, d = u.model, u.data
+    m, d, skip = u.model, u.data, u.frame_skip
     actions = np.random.default_rng(seed).uniform(-1, 1, size=(steps, env.action_space.shape[0]))
     actions = actions.astype(env.action_space.dtype)
+    before = np.empty(mujoco.mj_stateSize(m, _STATE))
+    after = np.empty_like(before)
     obs, _ = env.reset(seed=seed)
     first = True
-    elapsed = 0.0
+    env_time = raw_time = 0.0
     for k in range(steps):
-        if record is not None:
-            state = np.empty(mujoco.mj_stateSize(m, _STATE))
-            mujoco.mj_getState(m, d, state, _STATE)
+        mujoco.mj_getState(m, d, before, _STATE)
         start = time.perf_counter()
         if policy is not None:
             action, _ = policy.predict(obs, episode_start=np.array([first]))
@@ -84,48 +88,36 @@ def drive(
         else:
             action = actions[k]
         obs, _, terminated, truncated, _ = env.step(action)
-        elapsed += time.perf_counter() - start
-        if record is not None:
-            record.append((state, d.ctrl.copy()))
-        if terminated or truncated:
-            obs, _ = env.reset()
-            first = True
-    return steps / elapsed
-
-
-def replay_step_rate(env: Any, record: list[tuple[Any, Any]]) -> float:
-    """Return raw ``mj_step``/s on the recorded states: the env's own physics, no Python env around it."""
-    u = env.unwrapped
-    m, d, skip = u.model, u.data, u.frame_skip
-    total = 0.0
-    for state, ctrl in record:
-        mujoco.mj_setState(m, d, state, _STATE)
+        env_time += time.perf_counter() - start
+        mujoco.mj_getState(m, d, after, _STATE)
+        ctrl = d.ctrl.copy()
+        mujoco.mj_setState(m, d, before, _STATE)
         d.ctrl[:] = ctrl
         start = time.perf_counter()
         mujoco.mj_step(m, d, nstep=skip)
-        total += time.perf_counter() - start
-    return len(record) * skip / total
+        raw_time += time.perf_counter() - start
+        mujoco.mj_setState(m, d, after, _STATE)
+        if terminated or truncated:
+            obs, _ = env.reset()
+            first = True
+    return steps / env_time, steps * skip / raw_time
 
 
 def overhead(env: Any, seconds: float, repeats: int, policy: Any = None) -> dict[str, float]:
     """Return raw and env rates and the overhead ratio = env step time / (frame_skip x raw step time).
 
-    The raw rate replays the very states the env stepped through (recorded in an untimed drive of
-    the same trajectory): on rough ground the physics costs more once the rover leaves
-    its flat start pad, and a raw loop that stayed on the pad would flatter the ratio's denominator.
-    The ratio is the median over repeats of each repeat's own ratio: a repeat's env drive and its
-    replay run back to back on the same trajectory, so a burst of machine noise (these machines
-    are shared) lands in one repeat's pair rather than on one side of a ratio of medians.
+    Each repeat is one :func:`drive` of ``seconds`` simulated seconds from its own seed, the env
+    and its raw physics timed in turns; every figure is the median over the repeats, the ratio
+    the median of each repeat's own ratio.
     """
     steps = max(1, round(seconds / env.unwrapped.dt))
     skip = env.unwrapped.frame_skip
     raws, envs, ratios = [], [], []
     for seed in range(repeats):
-        record: list[tuple[Any, Any]] = []
-        drive(env, steps, seed, policy, record)  # untimed: the states to replay
-        envs.append(drive(env, steps, seed, policy))
-        raws.append(replay_step_rate(env, record))
-        ratios.append((1.0 / envs[-1]) / (skip / raws[-1]))
+        rate, raw = drive(env, steps, seed, policy)
+        envs.append(rate)
+        raws.append(raw)
+        ratios.append((1.0 / rate) / (skip / raw))
     raw, rate = statistics.median(raws), statistics.median(envs)
     return {
         "raw_mj_step_per_s": raw,
@@ -155,29 +147,41 @@ def reset_ms(env_id: str, repeats: int, settle: bool = False) -> float:
     return statistics.median(times)
 
 
-def _raw_physics_worker(seconds: float) -> float:
-    """Return raw mj_step/s of the rough scene for ``seconds`` of wall time (one process)."""
-    env = ZoeEnv(terrain="rough")
+_VECTOR_LABELS = (("AsyncVectorEnv", "async_vector_env"), ("SubprocVecEnv", "subproc_vec_env"))
+_RAW_ENV: list[Any] = []  # the bare loop's env, one per pool worker, built by its first burst
+
+
+def _raw_physics_burst(control_steps: int) -> int:
+    """Step the bare mj_step loop of the rough scene for ``control_steps`` control steps (one process).
+
+    Each burst starts from the same reset (its settle cached after the first) and cruises at
+    0.5 m/s at the rim, off the pad onto the rough ground (never near the map's end): every burst
+    does the same work, so a ratio of two bursts' rates is the machine's alone.
+    """
+    if not _RAW_ENV:
+        _RAW_ENV.append(ZoeEnv(terrain="rough"))
+    env = _RAW_ENV[0]
     env.reset(seed=0)
     m, d = env.model, env.data
-    d.ctrl[:] = 0.5 / ZOE.wheel_radius  # cruise (0.5 m/s at the rim): off the pad onto the rough ground
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
+    d.ctrl[:] = 0.5 / ZOE.wheel_radius
+    for _ in range(control_steps):
         mujoco.mj_step(m, d, nstep=env.frame_skip)
-        steps += env.frame_skip
-    return steps / (time.perf_counter() - start)
+    return control_steps * env.frame_skip
 
 
-def _vector_rate(make: Callable[[int], Any], n: int, steps: int) -> float:
-    venv = make(n)
-    venv.reset()
-    acts = np.random.default_rng(0).uniform(-1, 1, size=(steps, n, 4)).astype(np.float32)
+def _timed(fn: Callable[[], float]) -> float:
+    """Return what ``fn`` did (a count) per second of the wall time it took."""
     start = time.perf_counter()
-    for k in range(steps):
-        venv.step(acts[k])
-    rate = steps * n / (time.perf_counter() - start)
-    venv.close()
-    return rate
+    done = fn()
+    return done / (time.perf_counter() - start)
+
+
+def _burst(venv: Any, acts: NDArray[np.float32]) -> float:
+    """Return the vector env's steps/s (env steps, summed over its workers) over ``acts``."""
+    start = time.perf_counter()
+    for a in acts:
+        venv.step(a)
+    return acts.shape[0] * acts.shape[1] / (time.perf_counter() - start)
 
 
 def vector_scaling(
@@ -189,10 +193,15 @@ def vector_scaling(
 ) -> dict[str, Any]:
     """Return steps/s of 1 and 2 processes: raw physics (the ceiling), AsyncVectorEnv, SubprocVecEnv.
 
-    The raw ceiling runs the bare mj_step loop in 1 and then 2 concurrent processes: no env, no
-    pipes, so its scaling is what the cores themselves give. Each vector env's scaling is the
-    median of ``repeats`` (1-process, 2-process) pairs run back to back, ``seconds / repeats``
-    of wall time each: one 1-process run of 4 s varied from 335 to 427 steps/s on this machine.
+    Everything is built once and then run in ``repeats`` rounds of short bursts, in turns, about
+    ``seconds / repeats`` of wall time per round: the bare mj_step loop in 1 and then 2 pool
+    processes (no env, no pipes: what the cores themselves give), one env stepped in this
+    process, and each vector env with 1 and then 2 workers (the idle ones block on their pipes).
+    Every figure is the median over the rounds, and so is each ratio, taken within its round: a
+    vector env's scaling, that scaling as a fraction of the same round's ceiling (``_of_ceiling``)
+    and its one worker's rate over the in-process env's (``_one_worker_vs_direct``: what the pipe
+    costs). Measured in separate runs seconds apart, one 1-process rate of 4 s had varied from 335
+    to 427 steps/s on this machine, and the ceiling from 1.43 to 1.99.
     """
     import multiprocessing as mp
 
@@ -200,32 +209,76 @@ def vector_scaling(
 
     kwargs = dict(env_kwargs or {})
     out: dict[str, Any] = {"env_kwargs": kwargs}
-    if raw:
-        ctx = mp.get_context("fork")
-        for n in (1, 2):
-            with ctx.Pool(n) as pool:
-                out[f"raw_physics_{n}"] = sum(pool.map(_raw_physics_worker, [seconds] * n))
-        out["raw_physics_scaling"] = out["raw_physics_2"] / out["raw_physics_1"]
-    steps = max(2, round(seconds / repeats * 400))  # about seconds / repeats of wall time per run
+    # env steps per burst of 1 process: a round is about 6 such bursts at about 400 steps/s
+    steps = max(4, round(seconds / repeats / 6 * 400))
+    rng = np.random.default_rng(0)
 
-    def asynchronous(n: int) -> Any:
-        venv = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id, **kwargs)] * n, context="fork")
-        venv.reset(seed=0)
+    def acts(n: int, count: int) -> NDArray[np.float32]:
+        return rng.uniform(-1, 1, size=(count, n, 4)).astype(np.float32)
+
+    def make(name: str, n: int) -> Any:
+        fns = [lambda: gym.make(env_id, **kwargs)] * n
+        if name == "async_vector_env":
+            venv = gym.vector.AsyncVectorEnv(fns, context="fork")
+            venv.reset(seed=0)
+        else:
+            venv = SubprocVecEnv(fns, start_method="fork")
+            venv.seed(0)
+            venv.reset()
         return venv
 
-    def subprocess_vec(n: int) -> Any:
-        venv = SubprocVecEnv([lambda: gym.make(env_id, **kwargs)] * n, start_method="fork")
-        venv.seed(0)
-        return venv
+    names = [key for _, key in _VECTOR_LABELS]
+    venvs = {(name, n): make(name, n) for name in names for n in (1, 2)}
+    direct = gym.make(env_id, **kwargs)
+    direct.reset(seed=0)
 
-    for name, make in (("async_vector_env", asynchronous), ("subproc_vec_env", subprocess_vec)):
-        ones, twos = [], []
+    def step_direct(count: int) -> float:
+        for a in acts(1, count)[:, 0]:
+            _, _, terminated, truncated, _ = direct.step(a)
+            if terminated or truncated:  # as a vector env's worker does, inside the timing
+                direct.reset()
+        return count
+
+    pool = mp.get_context("fork").Pool(2) if raw else None
+    if pool is not None:
+        pool.map(_raw_physics_burst, [1, 1], chunksize=1)  # build both workers' envs, untimed
+    rounds: dict[str, list[float]] = {}
+
+    def record(key: str, value: float) -> None:
+        rounds.setdefault(key, []).append(value)
+
+    raw_steps = steps  # control steps of the bare loop: about 4x a vector env's rate, 7 s simulated
+    try:
         for _ in range(repeats):
-            ones.append(_vector_rate(make, 1, steps))
-            twos.append(_vector_rate(make, 2, steps // 2))
-        out[f"{name}_1"], out[f"{name}_2"] = statistics.median(ones), statistics.median(twos)
-        out[f"{name}_scaling"] = statistics.median(b / a for a, b in zip(ones, twos, strict=True))
-    best = max(("async_vector_env", "subproc_vec_env"), key=lambda k: out[f"{k}_scaling"])
+            ceiling = 0.0
+            if pool is not None:
+                one = _timed(lambda: pool.apply(_raw_physics_burst, (raw_steps,)))
+                two = _timed(lambda: sum(pool.map(_raw_physics_burst, [raw_steps] * 2, chunksize=1)))
+                ceiling = two / one
+                record("raw_physics_1", one)
+                record("raw_physics_2", two)
+                record("raw_physics_scaling", ceiling)
+            in_process = _timed(lambda: step_direct(steps))
+            record("direct", in_process)
+            for name in names:
+                one = _burst(venvs[name, 1], acts(1, steps))
+                two = _burst(venvs[name, 2], acts(2, steps // 2))
+                record(f"{name}_1", one)
+                record(f"{name}_2", two)
+                record(f"{name}_scaling", two / one)
+                record(f"{name}_one_worker_vs_direct", one / in_process)
+                if pool is not None:
+                    record(f"{name}_of_ceiling", two / one / ceiling)
+    finally:
+        for venv in venvs.values():
+            venv.close()
+        direct.close()
+        if pool is not None:
+            pool.close()
+            pool.join()
+    out.update({key: statistics.median(values) for key, values in rounds.items()})
+    out["rounds"] = rounds
+    best = max(names, key=lambda k: out[f"{k}_scaling"])
     out["best"] = best
     out["one_process_steps_per_s"] = out[f"{best}_1"]
     out["two_process_steps_per_s"] = out[f"{best}_2"]
@@ -352,12 +405,12 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
     res["reset_settling_ms"] = {
         eid: reset_ms(eid, 3 if quick else 15, settle=True) for eid in zoe_env.ENV_IDS
     }
-    # 5 (1, 2)-process pairs of about 4 s each: with 3 pairs of 2.5 s one run's scaling had come
-    # out 0.1 below another's minutes apart, on the same code
-    pairs, vector_seconds = (1, 2.0) if quick else (5, 20.0)
-    res["vector_scaling"] = vector_scaling("ZoeRough-v0", vector_seconds, repeats=pairs)
+    # 12 rounds of about 5 s: with 5 separate (1, 2)-process pairs of 4 s, the scaling of one run
+    # had come out 1.52 and of others 1.74 and 1.86, on the same code
+    rounds, vector_seconds = (1, 2.0) if quick else (12, 60.0)
+    res["vector_scaling"] = vector_scaling("ZoeRough-v0", vector_seconds, repeats=rounds)
     res["vector_scaling_info_truth_on"] = vector_scaling(
-        "ZoeRough-v0", vector_seconds, {"info_truth": True}, raw=False, repeats=pairs
+        "ZoeRough-v0", vector_seconds, {"info_truth": True}, raw=False, repeats=rounds
     )
     res["video_fps_480"] = video_fps(480, 480, 5 if quick else 40)
     res["memory"] = peak_memory_mb()
@@ -442,13 +495,19 @@ def table(res: dict[str, Any]) -> str:
     def vector_classes(v: dict[str, Any]) -> str:
         return ", ".join(
             f"{label} {v[f'{key}_scaling']:.2f}x ({v[f'{key}_1']:.0f} -> {v[f'{key}_2']:.0f} steps/s)"
-            for label, key in (("AsyncVectorEnv", "async_vector_env"), ("SubprocVecEnv", "subproc_vec_env"))
+            for label, key in _VECTOR_LABELS
         )
 
     v = res["vector_scaling"]
     lines.append(
         f"2-process scaling: raw physics (the cores' ceiling) {v['raw_physics_scaling']:.2f}x, "
         + vector_classes(v)
+    )
+    lines.append(
+        "  within each round: of the ceiling "
+        + ", ".join(f"{label} {v[f'{key}_of_ceiling']:.2f}" for label, key in _VECTOR_LABELS)
+        + f"; one worker vs one env in-process ({v['direct']:.0f} steps/s) "
+        + ", ".join(f"{label} {v[f'{key}_one_worker_vs_direct']:.2f}" for label, key in _VECTOR_LABELS)
     )
     lines.append(
         "2-process scaling with info_truth=True: " + vector_classes(res["vector_scaling_info_truth_on"])

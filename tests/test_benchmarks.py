@@ -25,8 +25,12 @@ def test_benchmark_runner_quick(tmp_path):
     assert res["ant_v5"]["raw_mj_step_per_s"] > 0 and res["algorithm1_us"] > 0
     assert {f["name"] for f in res["floors"]} and "floors:" in done.stdout
     scaling = res["vector_scaling"]
-    for key in ("raw_physics_scaling", "async_vector_env_scaling", "subproc_vec_env_scaling"):
+    for key in ("raw_physics_scaling", "async_vector_env_scaling", "subproc_vec_env_scaling", "direct"):
         assert scaling[key] > 0
+    # each vector env is also measured against the same round's ceiling and in-process env
+    for name in ("async_vector_env", "subproc_vec_env"):
+        assert scaling[f"{name}_of_ceiling"] > 0 and scaling[f"{name}_one_worker_vs_direct"] > 0
+    assert len(scaling["rounds"]["raw_physics_scaling"]) == len(scaling["rounds"]["direct"]) >= 1
     assert res["vector_scaling_info_truth_on"]["env_kwargs"] == {"info_truth": True}
     assert "rough, info_truth=True" in res["raw_and_env_per_preset"]
     assert res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
