@@ -51,36 +51,33 @@ def _median(fn: Callable[[], float], repeats: int) -> float:
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads, warm start included
 
 
-def drive(env: Any, steps: int, seed: int, policy: Any = None) -> tuple[float, float]:
-    """Return (``env.step``/s, raw ``mj_step``/s) over ``steps`` steps from ``reset(seed)``, under
-    ``policy`` or random actions, the two timed in turns, step by step.
+def drive(
+    env: Any, steps: int, seed: int, policy: Any = None, record: list[tuple[Any, Any]] | None = None
+) -> float:
+    """Return ``env.step``/s over ``steps`` steps from ``reset(seed)``, under ``policy`` or random actions.
 
-    After each timed ``env.step`` (with the policy's ``predict``), the physics of that same step
-    runs again, timed, with no Python env around it: MuJoCo's state before the step is restored
-    with the control the step applied, ``frame_skip`` bare ``mj_step`` calls follow, and the state
-    after the env's step is put back, so the env drives on exactly as it would alone (bit for bit:
-    MuJoCo is deterministic, and mjSTATE_INTEGRATION is everything ``mj_step`` reads). The raw
-    rate is thus measured on the very states the env stepped through (on rough ground the physics
-    costs more once the rover leaves its flat start pad; a raw loop that stayed on the pad would
-    flatter the ratio's denominator), and a burst of machine noise (these machines are shared)
-    falls on both sides of the ratio instead of on one.
+    Only the steps are timed (with the policy's ``predict``): a reset inside the loop is not.
+    Random actions back Zoë off its start pad and end an episode within 140 steps on some seeds
+    (the map's edge is near), and Ant-v5 falls now and then; Zoë's reset costs ten steps
+    (terrain generation, the settling physics) and the replayed physics has no resets in it, so
+    timing them would charge the env's overhead with work the ratio's denominator never does.
+    Reset time is its own figure (``reset_ms``).
 
-    Only the steps are timed: a reset inside the loop is not. Random actions back Zoë off its
-    start pad and end an episode within 140 steps on some seeds (the map's edge is near), and
-    Ant-v5 falls now and then; reset time is its own figure (``reset_ms``). Random actions are
-    drawn from a generator seeded by ``seed``: the same arguments drive the same trajectory.
+    Random actions are drawn from a generator seeded by ``seed``, so a second call with the same
+    arguments drives the same trajectory, bit for bit; with ``record`` it appends, for every step,
+    MuJoCo's state before the step and the control the step applied (timing that call is moot).
     """
     u = env.unwrapped
-    m, d, skip = u.model, u.data, u.frame_skip
+    m, d = u.model, u.data
     actions = np.random.default_rng(seed).uniform(-1, 1, size=(steps, env.action_space.shape[0]))
     actions = actions.astype(env.action_space.dtype)
-    before = np.empty(mujoco.mj_stateSize(m, _STATE))
-    after = np.empty_like(before)
     obs, _ = env.reset(seed=seed)
     first = True
-    env_time = raw_time = 0.0
+    elapsed = 0.0
     for k in range(steps):
-        mujoco.mj_getState(m, d, before, _STATE)
+        if record is not None:
+            state = np.empty(mujoco.mj_stateSize(m, _STATE))
+            mujoco.mj_getState(m, d, state, _STATE)
         start = time.perf_counter()
         if policy is not None:
             action, _ = policy.predict(obs, episode_start=np.array([first]))
@@ -88,36 +85,48 @@ def drive(env: Any, steps: int, seed: int, policy: Any = None) -> tuple[float, f
         else:
             action = actions[k]
         obs, _, terminated, truncated, _ = env.step(action)
-        env_time += time.perf_counter() - start
-        mujoco.mj_getState(m, d, after, _STATE)
-        ctrl = d.ctrl.copy()
-        mujoco.mj_setState(m, d, before, _STATE)
-        d.ctrl[:] = ctrl
-        start = time.perf_counter()
-        mujoco.mj_step(m, d, nstep=skip)
-        raw_time += time.perf_counter() - start
-        mujoco.mj_setState(m, d, after, _STATE)
+        elapsed += time.perf_counter() - start
+        if record is not None:
+            record.append((state, d.ctrl.copy()))
         if terminated or truncated:
             obs, _ = env.reset()
             first = True
-    return steps / env_time, steps * skip / raw_time
+    return steps / elapsed
+
+
+def replay_step_rate(env: Any, record: list[tuple[Any, Any]]) -> float:
+    """Return raw ``mj_step``/s on the recorded states: the env's own physics, no Python env around it."""
+    u = env.unwrapped
+    m, d, skip = u.model, u.data, u.frame_skip
+    total = 0.0
+    for state, ctrl in record:
+        mujoco.mj_setState(m, d, state, _STATE)
+        d.ctrl[:] = ctrl
+        start = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=skip)
+        total += time.perf_counter() - start
+    return len(record) * skip / total
 
 
 def overhead(env: Any, seconds: float, repeats: int, policy: Any = None) -> dict[str, float]:
     """Return raw and env rates and the overhead ratio = env step time / (frame_skip x raw step time).
 
-    Each repeat is one :func:`drive` of ``seconds`` simulated seconds from its own seed, the env
-    and its raw physics timed in turns; every figure is the median over the repeats, the ratio
-    the median of each repeat's own ratio.
+    The raw rate replays the very states the env stepped through (recorded in an untimed drive of
+    the same trajectory): on rough ground the physics costs more once the rover leaves
+    its flat start pad, and a raw loop that stayed on the pad would flatter the ratio's denominator.
+    The ratio is the median over repeats of each repeat's own ratio: a repeat's env drive and its
+    replay run back to back on the same trajectory, so a burst of machine noise (these machines
+    are shared) lands in one repeat's pair rather than on one side of a ratio of medians.
     """
     steps = max(1, round(seconds / env.unwrapped.dt))
     skip = env.unwrapped.frame_skip
     raws, envs, ratios = [], [], []
     for seed in range(repeats):
-        rate, raw = drive(env, steps, seed, policy)
-        envs.append(rate)
-        raws.append(raw)
-        ratios.append((1.0 / rate) / (skip / raw))
+        record: list[tuple[Any, Any]] = []
+        drive(env, steps, seed, policy, record)  # untimed: the states to replay
+        envs.append(drive(env, steps, seed, policy))
+        raws.append(replay_step_rate(env, record))
+        ratios.append((1.0 / envs[-1]) / (skip / raws[-1]))
     raw, rate = statistics.median(raws), statistics.median(envs)
     return {
         "raw_mj_step_per_s": raw,
