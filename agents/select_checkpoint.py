@@ -15,8 +15,13 @@ import argparse
 import csv
 import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
+
+# train_residual.py beside this script, also when it is loaded by path (the tests)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train_residual import checkpoint_companion, numbered_checkpoints
 
 # the suite's randomised scenario and its nominal rough scenario (the paper's), on tuning seeds
 DEFAULT_SCENARIOS = ("rough_randomised", "rough")
@@ -27,13 +32,8 @@ def candidates(run: Path) -> dict[str, tuple[Path, Path | None]]:
     from zoe_env.leaderboard.submission import NORMALIZATION_FILE
 
     out: dict[str, tuple[Path, Path | None]] = {}
-    numbered = []
-    for zip_path in (run / "checkpoints").glob("rl_model_*_steps.zip"):
-        steps = re.fullmatch(r"rl_model_(\d+)_steps\.zip", zip_path.name)
-        if steps is not None:
-            numbered.append((int(steps.group(1)), zip_path))
-    for steps, zip_path in sorted(numbered):  # by step count, not by name
-        stats = zip_path.with_name(f"rl_model_vecnormalize_{steps}_steps.pkl")
+    for steps, zip_path in numbered_checkpoints(run / "checkpoints"):
+        stats = checkpoint_companion(zip_path, "vecnormalize")
         out[f"{steps:>7d} steps"] = (zip_path, stats if stats.is_file() else None)
     best = run / "best" / "best_model.zip"
     if best.is_file():

@@ -22,14 +22,20 @@ TRAINING_SEED_BASE = 0  # zoe_env.leaderboard.suite.SEED_RANGES["training"]: 0..
 VALIDATION_SEED_BASE = 100_000  # the tuning range: 100_000..199_999
 
 
-def latest_checkpoint(folder: Path) -> Path | None:
-    """Return the checkpoint of most steps in ``folder`` (SB3's ``rl_model_<steps>_steps.zip``)."""
+def numbered_checkpoints(folder: Path) -> list[tuple[int, Path]]:
+    """Return (steps, path) of SB3's checkpoints in ``folder`` (``rl_model_<steps>_steps.zip``), by steps."""
     numbered = []
     for path in folder.glob("rl_model_*_steps.zip"):
         steps = re.fullmatch(r"rl_model_(\d+)_steps\.zip", path.name)
         if steps is not None:
             numbered.append((int(steps.group(1)), path))
-    return max(numbered)[1] if numbered else None
+    return sorted(numbered)  # by step count, not by name (a copy resets mtimes)
+
+
+def latest_checkpoint(folder: Path) -> Path | None:
+    """Return the checkpoint of most steps in ``folder``, or None."""
+    numbered = numbered_checkpoints(folder)
+    return numbered[-1][1] if numbered else None
 
 
 def checkpoint_companion(checkpoint: Path, kind: str) -> Path:
