@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -67,7 +68,7 @@ class TerrainConfig:
         if self.length / self.resolution > 4000 or self.width / self.resolution > 4000:
             raise ValueError(f"{type(self).__name__}: more than 4000 cells along one side; raise resolution")
 
-    @property
+    @cached_property  # per-step height lookups ask for it (a frozen config: it never changes)
     def shape(self) -> tuple[int, int]:
         """Return the grid shape (nrow along y, ncol along x)."""
         return (round(self.width / self.resolution) + 1, round(self.length / self.resolution) + 1)
