@@ -5,7 +5,9 @@ once (sensor noise, a step of latency, friction, and the roll-inferred Δh_robot
 rover). This script drives ``kinematic_3d`` on the nominal scenario with each perturbation
 alone, all of them, and all but one, on seeds of the **tuning** range (never the suite's
 evaluation seeds), and prints the mean and max |final heading error|: what a residual on top
-of the controller has to correct, and where it has nothing to correct. Two more rows drive the
+of the controller has to correct, and where it has nothing to correct; and the range over the
+seeds of each episode's largest |heading error|, the transients a heading feedback would see
+on the way. Two more rows drive the
 controller without Algorithm 2 (``use_s_comp=False``), the part that reads Δh_robot.
 
     python agents/ablate_randomisation.py            # 10 tuning seeds, about 2 minutes
@@ -45,7 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     scenario = load_suite().scenarios[SCENARIO]
     seeds = SEED_RANGES["tuning"][: args.seeds]
     print(f"kinematic_3d on {scenario.env_id}, tuning seeds {seeds.start}-{seeds.stop - 1}")
-    print(f"{'perturbations':<40} {'mean |final heading| deg':>25} {'max':>6}")
+    # the last column: the largest |heading error| within each episode, its range over the seeds
+    # (the transients a heading-feedback residual sees, beside the final heading it is scored on)
+    print(f"{'perturbations':<40} {'mean |final heading| deg':>25} {'max':>6} {'max within episodes':>20}")
     runs = [(label, kwargs, {}) for label, kwargs in cases(dict(scenario.kwargs)).items()]
     # and the controller without Algorithm 2, which is what consumes Δh_robot
     runs += [
@@ -54,11 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for label, kwargs, controller in runs:
         env = gym.make(scenario.env_id, **kwargs)
-        errors = [
-            abs(run_episode(env, Kinematic3D.for_env(env, **controller), s).final_heading_error_deg)
-            for s in seeds
-        ]
-        print(f"{label:<40} {np.mean(errors):25.3f} {np.max(errors):6.2f}", flush=True)
+        episodes = [run_episode(env, Kinematic3D.for_env(env, **controller), s) for s in seeds]
+        errors = [abs(r.final_heading_error_deg) for r in episodes]
+        peaks = [r.max_abs_heading_error_deg for r in episodes]
+        within = f"{min(peaks):.1f}-{max(peaks):.1f}"
+        print(f"{label:<40} {np.mean(errors):25.3f} {np.max(errors):6.2f} {within:>20}", flush=True)
         env.close()
     return 0
 
