@@ -197,6 +197,42 @@ def test_scoring_twice_gives_identical_numbers_and_resumes(tmp_path):
     assert any(p.endswith("leaderboard_scenarios.png") for p in paths)
 
 
+def test_the_table_keeps_long_entry_names_in_their_own_columns():
+    def entry(rank, name, mean):
+        scenario = {
+            "mean_abs_final_heading_error_deg": mean,
+            "ci95": [mean - 0.1, mean + 0.1],
+            "failures": [],
+        }
+        return {
+            "rank": rank,
+            "entry": name,
+            "score_deg": mean,
+            "rms_heading_error_deg": 1.0,
+            "completion": 1.0,
+            "complete_suite": True,
+            "scenarios": {"rough_randomised": scenario, "ramp_left": scenario},
+        }
+
+    long_name = "residual_kinematic3d:a_rather_long_model_name"
+    report = {
+        "versions": {"zoe-env": "0"},
+        "suite_version": "s+1",
+        "seeds": 2,
+        "date": "2026-12-15",
+        "entries": [entry(1, "kinematic_3d", 0.9), entry(2, long_name, 0.3)],
+    }
+    lines = rep.to_table(report).splitlines()
+    ranked = [line for line in lines if line.lstrip().startswith(("1 ", "2 "))]
+    # the score column starts at the same place on every row, after the longest name
+    assert len({line.index(".", line.index("kinematic")) for line in ranked}) == 1
+    assert all(long_name not in line or f"{long_name} " in line for line in ranked)
+    start = lines.index("mean |final heading error| (deg) [95 % bootstrap CI] per scenario") + 1
+    scenario_table = lines[start : start + 3]
+    assert f"kinematic_3d {long_name}" in " ".join(scenario_table[0].split())
+    assert len({len(line) for line in scenario_table}) == 1  # every row as wide as the header
+
+
 def test_kill_minus_9_loses_no_finished_episode(tmp_path):
     db = tmp_path / "kill.db"
     cmd = [

@@ -134,22 +134,33 @@ def _cells(report: dict[str, Any], scenario: str, mean_fmt: str, ci_fmt: str, mi
 def to_table(report: dict[str, Any]) -> str:
     """Return the ranked table for stdout."""
     lines = [_header(report), ""]
-    lines.append(f"{'rank':>4}  {'entry':<22} {'mean |final| deg':>16} {'RMS deg':>8} {'complete':>9}")
-    for e in report["entries"]:
+    entries = report["entries"]
+    # columns as wide as the longest name: a trained entry's name ("residual_kinematic3d:model")
+    # ran into its neighbours at fixed widths
+    wide = max([22, *(len(e["entry"]) for e in entries)])
+    lines.append(f"{'rank':>4}  {'entry':<{wide}} {'mean |final| deg':>16} {'RMS deg':>8} {'complete':>9}")
+    for e in entries:
         flag = "" if e["complete_suite"] else "  (partial)"
         lines.append(
-            f"{e['rank']:>4}  {e['entry']:<22} {e['score_deg']:16.3f} {e['rms_heading_error_deg']:8.3f} "
+            f"{e['rank']:>4}  {e['entry']:<{wide}} {e['score_deg']:16.3f} {e['rms_heading_error_deg']:8.3f} "
             f"{100 * e['completion']:8.0f}%{flag}"
         )
-    if report["entries"]:
-        names = list(report["entries"][0]["scenarios"])
+    if entries:
+        names = list(entries[0]["scenarios"])
+        first = max([18, *(len(n) + 2 for n in names)])
+        widths = [max(26, len(e["entry"]) + 2) for e in entries]
         lines.append("")
         lines.append("mean |final heading error| (deg) [95 % bootstrap CI] per scenario")
-        lines.append(f"{'scenario':<18}" + "".join(f"{e['entry']:>26}" for e in report["entries"]))
+        lines.append(
+            f"{'scenario':<{first}}"
+            + "".join(f"{e['entry']:>{w}}" for e, w in zip(entries, widths, strict=True))
+        )
         for name in names:
             cells = _cells(report, name, "7.2f", "5.2f", "-")
-            lines.append(f"{name:<18}" + "".join(f"{c:>26}" for c in cells))
-        for e in report["entries"]:
+            lines.append(
+                f"{name:<{first}}" + "".join(f"{c:>{w}}" for c, w in zip(cells, widths, strict=True))
+            )
+        for e in entries:
             for name, s in e["scenarios"].items():
                 for f in s["failures"]:
                     lines.append(f"  {e['entry']} {name} seed {f['seed']}: {f['reason']}")
