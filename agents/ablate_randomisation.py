@@ -10,7 +10,7 @@ seeds of each episode's largest |heading error|, the transients a heading feedba
 on the way. Two more rows drive the
 controller without Algorithm 2 (``use_s_comp=False``), the part that reads Δh_robot.
 
-    python agents/ablate_randomisation.py            # 10 tuning seeds, about 2 minutes
+    python agents/ablate_randomisation.py            # 10 tuning seeds, 2.5-4 minutes
 """
 
 from __future__ import annotations
