@@ -178,19 +178,18 @@ def _raw_physics_burst(control_steps: int) -> int:
     return control_steps * env.frame_skip
 
 
-def _timed(fn: Callable[[], float]) -> float:
-    """Return what ``fn`` did (a count) per second of the wall time it took."""
+def _timed(fn: Callable[..., float], *args: Any) -> float:
+    """Return what ``fn(*args)`` did (a count) per second of the wall time it took."""
     start = time.perf_counter()
-    done = fn()
+    done = fn(*args)
     return done / (time.perf_counter() - start)
 
 
-def _burst(venv: Any, acts: NDArray[np.float32]) -> float:
-    """Return the vector env's steps/s (env steps, summed over its workers) over ``acts``."""
-    start = time.perf_counter()
+def _step_vector(venv: Any, acts: NDArray[np.float32]) -> int:
+    """Step the vector env through ``acts``; return the env steps taken, summed over its workers."""
     for a in acts:
         venv.step(a)
-    return acts.shape[0] * acts.shape[1] / (time.perf_counter() - start)
+    return acts.shape[0] * acts.shape[1]
 
 
 def vector_scaling(
@@ -241,12 +240,12 @@ def vector_scaling(
     direct = gym.make(env_id, **kwargs)
     direct.reset(seed=0)
 
-    def step_direct(count: int) -> float:
-        for a in acts(1, count)[:, 0]:
+    def step_direct(actions: NDArray[np.float32]) -> int:
+        for a in actions[:, 0]:
             _, _, terminated, truncated, _ = direct.step(a)
             if terminated or truncated:  # as a vector env's worker does, inside the timing
                 direct.reset()
-        return count
+        return actions.shape[0]
 
     pool = mp.get_context("fork").Pool(2) if raw else None
     if pool is not None:
@@ -261,17 +260,20 @@ def vector_scaling(
         for _ in range(repeats):
             ceiling = 0.0
             if pool is not None:
-                one = _timed(lambda: pool.apply(_raw_physics_burst, (raw_steps,)))
+                one = _timed(pool.apply, _raw_physics_burst, (raw_steps,))
                 two = _timed(lambda: sum(pool.map(_raw_physics_burst, [raw_steps] * 2, chunksize=1)))
                 ceiling = two / one
                 record("raw_physics_1", one)
                 record("raw_physics_2", two)
                 record("raw_physics_scaling", ceiling)
-            in_process = _timed(lambda: step_direct(steps))
+            # the actions are drawn before each timing, in the same order as always
+            single = acts(1, steps)
+            in_process = _timed(step_direct, single)
             record("direct", in_process)
             for name in names:
-                one = _burst(venvs[name, 1], acts(1, steps))
-                two = _burst(venvs[name, 2], acts(2, steps // 2))
+                first, second = acts(1, steps), acts(2, steps // 2)
+                one = _timed(_step_vector, venvs[name, 1], first)
+                two = _timed(_step_vector, venvs[name, 2], second)
                 record(f"{name}_1", one)
                 record(f"{name}_2", two)
                 record(f"{name}_scaling", two / one)
