@@ -47,6 +47,49 @@ def test_3d_policy_without_compensation_is_the_2d_policy():
     np.testing.assert_allclose(a3c, v / ZOE.wheel_radius / ZOE.wheel_rate_limit, rtol=1e-6)
 
 
+def test_3d_policy_is_the_public_kinematics_bit_for_bit():
+    # predict runs the kinematics' unchecked cores on plain floats; they must give the very bits of
+    # the checked public functions (eq. 3 from Algorithm 1 and 2, then the acceleration limit)
+    rng = np.random.default_rng(7)
+    policy = Kinematic3D(dt=0.05)
+    scaler = kinematics.FeedforwardScaler()
+    prev = None
+    for k in range(12):
+        steer, rates = rng.normal(0.0, 0.1, 2), rng.uniform(1.0, 3.0, 4)
+        roll, pitch, axle_roll, dh = rng.normal(0.0, 0.1, 4) * [1, 1, 1, 0.01]
+        obs = _obs(tuple(steer), roll, pitch, axle_roll, tuple(rates), 0.4, 0.1, dh)
+        action, _ = policy.predict(obs)
+        f = interface.read_observation(obs)
+        tf, tr = f["steer"]
+        sol = kinematics.compensated_steer_angles(
+            kinematics.nominal_steer_angle(10.0), f["axle_roll"], f["roll"], f["pitch"]
+        )
+        s = scaler.update(
+            tf, tr, f["axle_roll"], f["roll"], f["pitch"], f["dh_robot"], f["wheel_rates"], 0.05
+        )
+        v = kinematics.wheel_velocities_3d(0.4, 10.0, tf, tr, sol.front, sol.rear, s)
+        prev = f["wheel_rates"] * ZOE.wheel_radius if prev is None else prev
+        v = np.clip(
+            prev + np.clip(v - prev, -0.5 * 0.05, 0.5 * 0.05), -ZOE.wheel_speed_limit, ZOE.wheel_speed_limit
+        )
+        prev = v
+        expected = interface.wheel_rates_to_action(v / ZOE.wheel_radius).astype(np.float32)
+        assert k == 0 or not np.array_equal(s, np.ones(4))  # Algorithm 2 is in play
+        np.testing.assert_array_equal(action, expected)
+
+
+def test_non_finite_observations_are_named():
+    obs = _obs(roll=0.1)
+    obs[interface.field_slice("roll")] = np.nan
+    for policy in (Kinematic2D(), Kinematic3D()):
+        with pytest.raises(ValueError, match=r"non-finite values in fields \['roll'\]"):
+            policy.predict(obs)
+        with pytest.raises(ValueError, match=r"non-finite values in fields \['roll'\]"):
+            policy.predict(np.stack([_obs(), obs]))
+    with pytest.raises(ValueError, match="kp must be"):
+        Kinematic3D(kp=math.nan)
+
+
 def test_acceleration_limit_bounds_each_step():
     policy = Kinematic2D(accel_limit=0.5, dt=0.05)
     step = 0.5 * 0.05 / ZOE.wheel_radius / ZOE.wheel_rate_limit

@@ -18,6 +18,7 @@ Defaults, and why (figures in ``assets/zoe/README.md``):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -53,12 +54,12 @@ class _State:
     """Per-env controller memory: Algorithm 2's history and the last command."""
 
     scaler: kinematics.FeedforwardScaler
-    last_speeds: FloatArray | None = None
+    last_speeds: list[float] | None = None
     last_height: float | None = None
     fallbacks: int = 0
     # diagnostics of the last step (for plots of the paper's figures)
     theta_comp: tuple[float, float] = (0.0, 0.0)
-    s_comp: FloatArray = field(default_factory=lambda: np.ones(4))
+    s_comp: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0])
 
 
 @dataclass
@@ -74,6 +75,8 @@ class _Base:
             raise ValueError(f"dt must be a finite control period > 0 s, got {self.dt!r}")
         if self.accel_limit is not None and not (math.isfinite(self.accel_limit) and self.accel_limit > 0):
             raise ValueError(f"accel_limit must be None or > 0 m/s², got {self.accel_limit!r}")
+        if self.kp is not None and not math.isfinite(self.kp):
+            raise ValueError(f"kp must be None (the geometry's gain) or finite, got {self.kp!r}")
 
     @classmethod
     def for_env(cls, env: Any, **kwargs: Any) -> Any:
@@ -108,6 +111,13 @@ class _Base:
         if batch.ndim != 2 or batch.shape[1] != interface.OBS_SIZE:
             size = interface.OBS_SIZE
             raise ValueError(f"observation must have shape ({size},) or (n, {size}), got {obs.shape}")
+        if not np.isfinite(batch).all():  # checked once here: the kinematics below trust their input
+            bad = [
+                f.name
+                for f in interface.OBS_FIELDS
+                if not np.isfinite(batch[:, interface.field_slice(f.name)]).all()
+            ]
+            raise ValueError(f"observation must be finite; non-finite values in fields {bad}")
         n = batch.shape[0]
         if episode_start is None:
             starts = [False] * n
@@ -127,19 +137,25 @@ class _Base:
         return (actions[0] if single else actions), None
 
     def _act(self, fields: dict[str, Any], st: _State) -> FloatArray:
+        # four plain floats: numpy's per-call cost is most of the work on arrays this small
         speeds = self._rim_speeds(fields, st)
         if self.accel_limit is not None:
             step = self.accel_limit * self.dt
             prev = st.last_speeds if st.last_speeds is not None else self._rest_speeds(fields)
-            speeds = prev + np.clip(speeds - prev, -step, step)
+            speeds = [p + min(max(v - p, -step), step) for v, p in zip(speeds, prev, strict=True)]
         limit = self.geometry.wheel_speed_limit
-        speeds = np.clip(speeds, -limit, limit)
+        speeds = [min(max(v, -limit), limit) for v in speeds]
         st.last_speeds = speeds
-        return interface.wheel_rates_to_action(speeds / self.geometry.wheel_radius, self.geometry)
+        radius = self.geometry.wheel_radius
+        return interface.wheel_rates_to_action([v / radius for v in speeds], self.geometry)
 
-    def _rest_speeds(self, fields: dict[str, Any]) -> FloatArray:
+    def _rest_speeds(self, fields: dict[str, Any]) -> list[float]:
         """Return the rim speeds the wheels turn at now (the acceleration limit's starting point)."""
-        return np.asarray(fields["wheel_rates"], dtype=np.float64) * self.geometry.wheel_radius
+        radius = self.geometry.wheel_radius
+        return [w * radius for w in fields["wheel_rates"].tolist()]
+
+    def _gain(self) -> float:
+        return self.geometry.kp if self.kp is None else self.kp
 
     @staticmethod
     def _command(fields: dict[str, Any]) -> tuple[float, float]:
@@ -147,7 +163,7 @@ class _Base:
         radius = math.inf if curvature == 0.0 else 1.0 / curvature
         return fields["command_speed"], radius
 
-    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> FloatArray:
+    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> Sequence[float]:
         raise NotImplementedError
 
 
@@ -155,10 +171,13 @@ class _Base:
 class Kinematic2D(_Base):
     """The paper's 2-D controller, eq. (1): feedforward plus steer feedback toward ±θ̃."""
 
-    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> FloatArray:
+    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> Sequence[float]:
         speed, radius = self._command(fields)
         front, rear = fields["steer"]
-        return kinematics.wheel_velocities_2d(speed, radius, front, rear, self.kp, self.geometry)
+        rims: list[float] = kinematics.wheel_velocities_2d(
+            speed, radius, front, rear, self.kp, self.geometry
+        ).tolist()
+        return rims
 
 
 @dataclass
@@ -194,21 +213,26 @@ class Kinematic3D(_Base):
         if not self._states:
             raise RuntimeError("diagnostics() needs at least one predict() call")
         st = self._states[env_index]
-        return {"theta_comp": np.array(st.theta_comp), "s_comp": st.s_comp.copy(), "slopes": st.scaler.slopes}
+        return {
+            "theta_comp": np.array(st.theta_comp),
+            "s_comp": np.array(st.s_comp),
+            "slopes": st.scaler.slopes,
+        }
 
-    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> FloatArray:
+    def _rim_speeds(self, fields: dict[str, Any], st: _State) -> Sequence[float]:
+        # predict checked the observation finite: the kinematics' unchecked cores take it from here
         speed, radius = self._command(fields)
-        front, rear = (float(v) for v in fields["steer"])
+        front, rear = fields["steer"].tolist()
         phi, gamma, beta = fields["axle_roll"], fields["roll"], fields["pitch"]
         nominal = kinematics.nominal_steer_angle(radius, self.geometry)
         comp_f, comp_r = nominal, -nominal
         if self.use_theta_comp:
             try:
-                sol = kinematics.compensated_steer_angles(nominal, phi, gamma, beta, self.geometry)
+                sol = kinematics._compensated_steer_angles(nominal, phi, gamma, beta, self.geometry)
                 comp_f, comp_r = sol.front, sol.rear
             except kinematics.ConvergenceError:
                 st.fallbacks += 1
-        s_comp = np.ones(4)
+        s_comp = [1.0, 1.0, 1.0, 1.0]
         if self.use_s_comp:
             if self.dh_source == "roll":
                 height = roll_inferred_height(gamma, phi, self.geometry)
@@ -216,8 +240,10 @@ class Kinematic3D(_Base):
                 st.last_height = height
             else:
                 dh = fields["dh_robot"]
-            s_comp = st.scaler.update(front, rear, phi, gamma, beta, dh, fields["wheel_rates"], self.dt)
+            omega = fields["wheel_rates"].tolist()
+            s_comp = st.scaler._update(front, rear, phi, gamma, beta, dh, omega, self.dt)
         st.theta_comp, st.s_comp = (comp_f, comp_r), s_comp
-        return kinematics.wheel_velocities_3d(
-            speed, radius, front, rear, comp_f, comp_r, s_comp, self.kp, self.geometry
+        gain = self._gain()
+        return kinematics._wheel_velocities_3d(
+            speed, radius, front, rear, comp_f, comp_r, s_comp, gain, self.geometry
         )

@@ -149,36 +149,47 @@ def _points(trig: Sequence[Any], geometry: RoverGeometry) -> tuple[list[Any], li
     ctf, stf, ctr, s_tr, cpf, spf, cg, sg, cb, sb, ca, sa = trig
     half_l = 0.5 * geometry.length
     body = (cg, sg, cb, sb, ca, sa)
-    fx, fy, fz = _axle_points(ctf, stf, spf, half_l, cpf, body, geometry)
-    rx, ry, rz = _axle_points(ctr, s_tr, -spf, -half_l, cpf, body, geometry)  # rear roll = -front
-    return fx + rx, fy + ry, fz + rz
+    fxl, fyl, fzl, fxr, fyr, fzr = _axle_points(ctf, stf, _axle_frame(spf, half_l, cpf, body, geometry))
+    rear = _axle_frame(-spf, -half_l, cpf, body, geometry)  # rear roll = -front
+    rxl, ryl, rzl, rxr, ryr, rzr = _axle_points(ctr, s_tr, rear)
+    return [fxl, fxr, rxl, rxr], [fyl, fyr, ryl, ryr], [fzl, fzr, rzl, rzr]
 
 
-def _axle_points(
-    ct: Any, st: Any, sp: Any, jy: float, cpf: Any, body: Sequence[Any], geometry: RoverGeometry
-) -> tuple[list[Any], list[Any], list[Any]]:
-    """Return (xs, ys, zs) of one axle's left and right wheel points, eqs. (5)-(7).
+_AxleFrame = tuple[Any, ...]
 
-    ``ct``, ``st`` are cos and sin of the axle's steer, ``sp`` the sine of its roll, ``jy`` its
-    joint's y, ``cpf`` the cosine of the roll; ``body`` holds cos and sin of roll, pitch and yaw.
+
+def _axle_frame(sp: Any, jy: float, cpf: Any, body: Sequence[Any], geometry: RoverGeometry) -> _AxleFrame:
+    """Return the steer-independent factors of one axle's wheel points, for :func:`_axle_points`.
+
+    ``sp`` is the sine of the axle's roll, ``jy`` its joint's y, ``cpf`` the cosine of the roll;
+    ``body`` holds cos and sin of roll, pitch and yaw. Each factor is the leading product of
+    its expression in eqs. (5)-(7), so the points come out bit for bit as if written in full.
     """
     cg, sg, cb, sb, ca, sa = body
     half_b = 0.5 * geometry.axle_width
     h = geometry.joint_to_contact
-    xs, ys, zs = [], [], []
-    for sx in (-half_b, half_b):  # left, right
-        # eq. (6) applied to eq. (5): Rot_y(φ) Rot_z(θ) (sx, 0, -h) + (0, jy, 0)
-        px = cpf * sx * ct - sp * h
-        py = sx * st + jy
-        pz = -sp * sx * ct - cpf * h
-        # eq. (7): Rot_z(α) Rot_x(β) Rot_y(γ)
-        qx = cg * px + sg * pz
-        qz = -sg * px + cg * pz
-        ry = cb * py - sb * qz
-        xs.append(ca * qx - sa * ry)
-        ys.append(sa * qx + ca * ry)
-        zs.append(sb * py + cb * qz)
-    return xs, ys, zs
+    left = (cpf * -half_b, -sp * -half_b, -half_b)  # sx = -B/2
+    right = (cpf * half_b, -sp * half_b, half_b)  # sx = +B/2
+    return (*left, *right, sp * h, cpf * h, jy, cg, sg, -sg, cb, sb, ca, sa)
+
+
+def _axle_points(ct: Any, st: Any, frame: _AxleFrame) -> tuple[Any, Any, Any, Any, Any, Any]:
+    """Return (x_left, y_left, z_left, x_right, y_right, z_right) of one axle, eqs. (5)-(7).
+
+    ``ct``, ``st`` are cos and sin of the axle's steer, ``frame`` the axle's
+    :func:`_axle_frame`: the steer is the one thing Algorithm 1's iteration changes.
+    """
+    cs_l, ss_l, sx_l, cs_r, ss_r, sx_r, sp_h, cp_h, jy, cg, sg, nsg, cb, sb, ca, sa = frame
+    # eq. (6) applied to eq. (5): Rot_y(φ) Rot_z(θ) (sx, 0, -h) + (0, jy, 0)
+    px, py, pz = cs_l * ct - sp_h, sx_l * st + jy, ss_l * ct - cp_h
+    # eq. (7): Rot_z(α) Rot_x(β) Rot_y(γ)
+    qx, qz = cg * px + sg * pz, nsg * px + cg * pz
+    ry = cb * py - sb * qz
+    xl, yl, zl = ca * qx - sa * ry, sa * qx + ca * ry, sb * py + cb * qz
+    px, py, pz = cs_r * ct - sp_h, sx_r * st + jy, ss_r * ct - cp_h
+    qx, qz = cg * px + sg * pz, nsg * px + cg * pz
+    ry = cb * py - sb * qz
+    return xl, yl, zl, ca * qx - sa * ry, sa * qx + ca * ry, sb * py + cb * qz
 
 
 def wheel_contact_points(
@@ -332,19 +343,35 @@ def wheel_velocities_3d(
     theta_rear = _scalar("theta_rear", theta_rear)
     comp_f = _scalar("theta_comp_front", theta_comp_front)
     comp_r = _scalar("theta_comp_rear", theta_comp_rear)
-    scale = _vector("s_comp", s_comp, 4)
+    scale = _vector("s_comp", s_comp, 4).tolist()
     gain = geometry.kp if kp is None else _scalar("kp", kp)
+    rims = _wheel_velocities_3d(
+        speed, turn_radius, theta_front, theta_rear, comp_f, comp_r, scale, gain, geometry
+    )
+    return np.array(rims, dtype=np.float64)
+
+
+def _wheel_velocities_3d(
+    speed: float,
+    turn_radius: float,
+    theta_front: float,
+    theta_rear: float,
+    comp_f: float,
+    comp_r: float,
+    scale: Sequence[float],
+    gain: float,
+    geometry: RoverGeometry,
+) -> list[float]:
+    """Return eq. (3)'s rim speeds for checked input: :func:`wheel_velocities_3d` without the checks."""
     _, ff_l, ff_r = _feedforward(speed, turn_radius, geometry)
     err_f = gain * (comp_f - theta_front)
     err_r = gain * (comp_r - theta_rear)
-    return np.array(
-        [
-            scale[0] * ff_l - err_f,
-            scale[1] * ff_r + err_f,
-            scale[2] * ff_l - err_r,
-            scale[3] * ff_r + err_r,
-        ]
-    )
+    return [
+        scale[0] * ff_l - err_f,
+        scale[1] * ff_r + err_f,
+        scale[2] * ff_l - err_r,
+        scale[3] * ff_r + err_r,
+    ]
 
 
 # ---------------------------------------------------------------------------
@@ -359,10 +386,8 @@ def _level_points(
     return _points((c(tf), s(tf), c(tr), s(tr), c(phi), s(phi), cg, sg, cb, sb, 1.0, 0.0), geometry)
 
 
-def _skew(xs: Sequence[float], ys: Sequence[float], zs: Sequence[float]) -> float:
-    """Return α - ψ from the four wheel points, eqs. (8)-(9) with A7 and A9."""
-    dxl, dyl, dzl = xs[0] - xs[2], ys[0] - ys[2], zs[0] - zs[2]
-    dxr, dyr, dzr = xs[1] - xs[3], ys[1] - ys[3], zs[1] - zs[3]
+def _skew(dxl: float, dyl: float, dzl: float, dxr: float, dyr: float, dzr: float) -> float:
+    """Return α - ψ from the left and right rear→front wheel vectors, eqs. (8)-(9), A7 and A9."""
     skew_l = math.atan2(dxl, dyl)  # A7: atan2(dx, dy) rotates rear->front onto +y
     skew_r = math.atan2(dxr, dyr)
     hl, hr = abs(dzl), abs(dzr)
@@ -381,27 +406,30 @@ def alpha_minus_psi(points: ArrayLike) -> float:
     p = np.asarray(points, dtype=np.float64)
     if p.shape != (4, 3) or not np.all(np.isfinite(p)):
         raise ValueError(f"points must be a finite (4, 3) array, got shape {p.shape}")
-    return _skew(p[:, 0].tolist(), p[:, 1].tolist(), p[:, 2].tolist())
+    (flx, fly, flz), (frx, fry, frz), (rlx, rly, rlz), (rrx, rry, rrz) = p.tolist()
+    return _skew(flx - rlx, fly - rly, flz - rlz, frx - rrx, fry - rry, frz - rrz)
 
 
-_Axle = tuple[list[float], list[float], list[float]]
+_Axle = tuple[float, float, float, float, float, float]  # an axle's _axle_points
 
 
 def _heading_error(
     front: _Axle, rear: _Axle, nominal: float, fixed_skew: float | None
 ) -> tuple[float, float, float]:
     """Return (e_front, e_rear, α - ψ) for the axles' level wheel points, eqs. (10)-(11)."""
-    xs, ys, zs = front[0] + rear[0], front[1] + rear[1], front[2] + rear[2]
-    skew = _skew(xs, ys, zs) if fixed_skew is None else fixed_skew
+    fxl, fyl, fzl, fxr, fyr, fzr = front
+    rxl, ryl, rzl, rxr, ryr, rzr = rear
+    if fixed_skew is None:
+        skew = _skew(fxl - rxl, fyl - ryl, fzl - rzl, fxr - rxr, fyr - ryr, fzr - rzr)
+    else:
+        skew = fixed_skew
     ca, sa = math.cos(skew), math.sin(skew)
     # eq. (10): rotate into the heading frame; only x and y matter for eq. (11)
-    (fl_x, fr_x), (fl_y, fr_y) = front[0], front[1]
-    (rl_x, rr_x), (rl_y, rr_y) = rear[0], rear[1]
     psi_f = math.atan2(
-        (sa * fr_x + ca * fr_y) - (sa * fl_x + ca * fl_y), (ca * fr_x - sa * fr_y) - (ca * fl_x - sa * fl_y)
+        (sa * fxr + ca * fyr) - (sa * fxl + ca * fyl), (ca * fxr - sa * fyr) - (ca * fxl - sa * fyl)
     )
     psi_r = math.atan2(
-        (sa * rr_x + ca * rr_y) - (sa * rl_x + ca * rl_y), (ca * rr_x - sa * rr_y) - (ca * rl_x - sa * rl_y)
+        (sa * rxr + ca * ryr) - (sa * rxl + ca * ryl), (ca * rxr - sa * ryr) - (ca * rxl - sa * ryl)
     )
     return nominal - psi_f, -nominal - psi_r, skew
 
@@ -434,19 +462,35 @@ def compensated_steer_angles(
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
     if max_iter < 0:
         raise ValueError(f"max_iter must be >= 0, got {max_iter!r}")
+    return _compensated_steer_angles(nominal, phi, gamma, beta, geometry, tol, max_iter, fixed)
+
+
+def _compensated_steer_angles(
+    nominal: float,
+    phi: float,
+    gamma: float,
+    beta: float,
+    geometry: RoverGeometry = ZOE,
+    tol: float = 1e-10,
+    max_iter: int = 20,
+    fixed: float | None = None,
+) -> SteerSolution:
+    """Solve Algorithm 1 for finite floats: :func:`compensated_steer_angles` without the checks."""
     # the level body (α = 0): the same points as _level_points, one axle at a time, so that each
     # Jacobian column recomputes only the axle whose steer it moves
     body = (math.cos(gamma), math.sin(gamma), math.cos(beta), math.sin(beta), 1.0, 0.0)
     cpf, spf = math.cos(phi), math.sin(phi)
     half_l = 0.5 * geometry.length
+    front_frame = _axle_frame(spf, half_l, cpf, body, geometry)
+    rear_frame = _axle_frame(-spf, -half_l, cpf, body, geometry)
     x0, x1 = nominal, -nominal
     h = JACOBIAN_STEP
 
     def front(a: float) -> _Axle:
-        return _axle_points(math.cos(a), math.sin(a), spf, half_l, cpf, body, geometry)
+        return _axle_points(math.cos(a), math.sin(a), front_frame)
 
     def rear(b: float) -> _Axle:
-        return _axle_points(math.cos(b), math.sin(b), -spf, -half_l, cpf, body, geometry)
+        return _axle_points(math.cos(b), math.sin(b), rear_frame)
 
     def err(f: _Axle, r: _Axle) -> tuple[float, float, float]:
         return _heading_error(f, r, nominal, fixed)
@@ -575,11 +619,25 @@ class FeedforwardScaler:
         dt = _scalar("dt", dt)
         if dt <= 0.0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        return np.array(self._update(tf, tr, phi, gamma, beta, dh_robot, omega, dt), dtype=np.float64)
+
+    def _update(
+        self,
+        tf: float,
+        tr: float,
+        phi: float,
+        gamma: float,
+        beta: float,
+        dh_robot: float,
+        omega: Sequence[float],
+        dt: float,
+    ) -> list[float]:
+        """Return s_comp for finite floats and dt > 0: :meth:`update` without the checks."""
         trig = (math.cos(gamma), math.sin(gamma), math.cos(beta), math.sin(beta))
         _, _, z = _level_points(tf, tr, phi, *trig, self.geometry)
         prev, self._z_prev = self._z_prev, z
         if prev is None:
-            return np.ones(4)
+            return [1.0, 1.0, 1.0, 1.0]
         g = self.geometry
         a = self.slope_smoothing
         scales = []
@@ -589,7 +647,7 @@ class FeedforwardScaler:
                 slope = a * self._slopes[i] + (1.0 - a) * slope
             self._slopes[i] = slope
             scales.append(_scale_of_slope(slope, g.s_comp_cap))
-        return np.array(scales)
+        return scales
 
 
 def wheel_slip(v_center: float, omega_enc: float, geometry: RoverGeometry = ZOE) -> float:
