@@ -78,6 +78,13 @@ def test_3d_policy_is_the_public_kinematics_bit_for_bit():
         np.testing.assert_array_equal(action, expected)
 
 
+def test_the_float_action_path_is_wheel_rates_to_action():
+    rates = np.random.default_rng(3).normal(0.0, 1.5 * ZOE.wheel_rate_limit, (200, 4))  # a third clip
+    floats = [interface._wheel_rates_to_action(r.tolist()) for r in rates]
+    np.testing.assert_array_equal(np.array(floats), interface.wheel_rates_to_action(rates))
+    assert 0.1 < np.mean(np.abs(floats) == 1.0) < 0.9
+
+
 def test_non_finite_observations_are_named():
     obs = _obs(roll=0.1)
     obs[interface.field_slice("roll")] = np.nan

@@ -136,7 +136,7 @@ class _Base:
             actions[i] = self._act(interface.read_observation(batch[i]), self._states[i])
         return (actions[0] if single else actions), None
 
-    def _act(self, fields: dict[str, Any], st: _State) -> FloatArray:
+    def _act(self, fields: dict[str, Any], st: _State) -> list[float]:
         # four plain floats: numpy's per-call cost is most of the work on arrays this small
         speeds = self._rim_speeds(fields, st)
         if self.accel_limit is not None:
@@ -147,7 +147,7 @@ class _Base:
         speeds = [min(max(v, -limit), limit) for v in speeds]
         st.last_speeds = speeds
         radius = self.geometry.wheel_radius
-        return interface.wheel_rates_to_action([v / radius for v in speeds], self.geometry)
+        return interface._wheel_rates_to_action([v / radius for v in speeds], self.geometry)
 
     def _rest_speeds(self, fields: dict[str, Any]) -> list[float]:
         """Return the rim speeds the wheels turn at now (the acceleration limit's starting point)."""

@@ -14,6 +14,7 @@ Sim and hardware build observations with :func:`observation` and read actions wi
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -229,3 +230,9 @@ def wheel_rates_to_action(rates: ArrayLike, geometry: RoverGeometry = ZOE) -> Fl
         raise ValueError(f"rates must be finite, got {arr.tolist()}")
     scaled = arr / geometry.wheel_rate_limit
     return np.clip(scaled, -1.0, 1.0, out=scaled)
+
+
+def _wheel_rates_to_action(rates: Sequence[float], geometry: RoverGeometry = ZOE) -> list[float]:
+    """Return :func:`wheel_rates_to_action` of four finite floats, as floats: the controllers' fast path."""
+    limit = geometry.wheel_rate_limit
+    return [min(max(r / limit, -1.0), 1.0) for r in rates]
