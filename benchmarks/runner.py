@@ -52,7 +52,12 @@ _STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads, warm s
 
 
 def drive(
-    env: Any, steps: int, seed: int, policy: Any = None, record: list[tuple[Any, Any]] | None = None
+    env: Any,
+    steps: int,
+    seed: int,
+    policy: Any = None,
+    record: list[tuple[Any, Any]] | None = None,
+    predict_seconds: list[float] | None = None,
 ) -> float:
     """Return ``env.step``/s over ``steps`` steps from ``reset(seed)``, under ``policy`` or random actions.
 
@@ -66,6 +71,7 @@ def drive(
     Random actions are drawn from a generator seeded by ``seed``, so a second call with the same
     arguments drives the same trajectory, bit for bit; with ``record`` it appends, for every step,
     MuJoCo's state before the step and the control the step applied (timing that call is moot).
+    ``predict_seconds`` gets the policy's share of the timed total appended.
     """
     u = env.unwrapped
     m, d = u.model, u.data
@@ -73,7 +79,7 @@ def drive(
     actions = actions.astype(env.action_space.dtype)
     obs, _ = env.reset(seed=seed)
     first = True
-    elapsed = 0.0
+    elapsed = predicting = 0.0
     for k in range(steps):
         if record is not None:
             state = np.empty(mujoco.mj_stateSize(m, _STATE))
@@ -82,6 +88,7 @@ def drive(
         if policy is not None:
             action, _ = policy.predict(obs, episode_start=np.array([first]))
             first = False
+            predicting += time.perf_counter() - start
         else:
             action = actions[k]
         obs, _, terminated, truncated, _ = env.step(action)
@@ -91,6 +98,8 @@ def drive(
         if terminated or truncated:
             obs, _ = env.reset()
             first = True
+    if predict_seconds is not None:
+        predict_seconds.append(predicting)
     return steps / elapsed
 
 
@@ -117,24 +126,35 @@ def overhead(env: Any, seconds: float, repeats: int, policy: Any = None) -> dict
     The ratio is the median over repeats of each repeat's own ratio: a repeat's env drive and its
     replay run back to back on the same trajectory, so a burst of machine noise (these machines
     are shared) lands in one repeat's pair rather than on one side of a ratio of medians.
+    With a policy, ``policy_us_per_step`` is its ``predict`` inside the loop (after ``mj_step``,
+    caches cold) and ``policy_share_of_ratio`` that time over the same repeat's physics: the part
+    of the overhead ratio that is the policy's, the rest being the env's.
     """
     steps = max(1, round(seconds / env.unwrapped.dt))
     skip = env.unwrapped.frame_skip
     raws, envs, ratios = [], [], []
+    predicting: list[float] = []
     for seed in range(repeats):
         record: list[tuple[Any, Any]] = []
         drive(env, steps, seed, policy, record)  # untimed: the states to replay
-        envs.append(drive(env, steps, seed, policy))
+        envs.append(drive(env, steps, seed, policy, predict_seconds=predicting))
         raws.append(replay_step_rate(env, record))
         ratios.append((1.0 / envs[-1]) / (skip / raws[-1]))
     raw, rate = statistics.median(raws), statistics.median(envs)
-    return {
+    out = {
         "raw_mj_step_per_s": raw,
         "env_step_per_s": rate,
         "overhead_ratio": statistics.median(ratios),
         "real_time_factor": rate * env.unwrapped.dt,
         "raw_real_time_factor": raw * env.unwrapped.model.opt.timestep,
     }
+    if policy is not None:
+        per_step = [t / steps for t in predicting]
+        out["policy_us_per_step"] = statistics.median(per_step) * 1e6
+        out["policy_share_of_ratio"] = statistics.median(
+            t / (skip / r) for t, r in zip(per_step, raws, strict=True)
+        )
+    return out
 
 
 def reset_ms(env_id: str, repeats: int, settle: bool = False) -> float:
@@ -494,6 +514,11 @@ def table(res: dict[str, Any]) -> str:
             f"{r['overhead_ratio']:9.3f} {r['real_time_factor']:12.1f}"
         )
     lines.append("")
+    k3d = res["kinematic3d_in_loop"]
+    lines.append(
+        f"Kinematic3D.predict in the loop: {k3d['policy_us_per_step']:.0f} us/step, "
+        f"{k3d['policy_share_of_ratio']:.3f} of its overhead ratio"
+    )
     lines.append(
         f"Algorithm 1: {res['algorithm1_us']:.1f} us/call   Algorithm 2: {res['algorithm2_us']:.1f} us/call"
     )

@@ -34,6 +34,10 @@ def test_benchmark_runner_quick(tmp_path):
     assert res["vector_scaling_info_truth_on"]["env_kwargs"] == {"info_truth": True}
     assert "rough, info_truth=True" in res["raw_and_env_per_preset"]
     assert res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
+    # the controller's part of its overhead ratio is measured, and is part of it
+    k3d = res["kinematic3d_in_loop"]
+    assert k3d["policy_us_per_step"] > 0 and 0 < k3d["policy_share_of_ratio"] < k3d["overhead_ratio"]
+    assert "policy_us_per_step" not in res["raw_and_env_per_preset"]["rough"]
     # every ratio floor is checked with the default info and with the opt-in truth
     names = [f["name"] for f in res["floors"]]
     assert sum("info_truth=True" in n for n in names) == 3 and len(names) == 11
