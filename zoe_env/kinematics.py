@@ -53,6 +53,10 @@ FLAT_SIDES_EPS = 1e-6
 MIN_ROLL_DISTANCE = 1e-9
 # A11: central-difference step (rad) of Algorithm 1's numerical Jacobian.
 JACOBIAN_STEP = 1e-7
+# A10: the paper gives no Newton threshold; Algorithm 1 stops at max |e| below this (rad), or
+# gives up after this many updates.
+NEWTON_TOL = 1e-10
+NEWTON_MAX_ITER = 20
 # Eq. (12) is undefined for a stopped wheel; below this rim speed (m/s) it raises.
 MIN_RIM_SPEED = 1e-9
 
@@ -440,8 +444,8 @@ def compensated_steer_angles(
     gamma: float,
     beta: float,
     geometry: RoverGeometry = ZOE,
-    tol: float = 1e-10,
-    max_iter: int = 20,
+    tol: float = NEWTON_TOL,
+    max_iter: int = NEWTON_MAX_ITER,
     alpha_minus_psi: float | None = None,
 ) -> SteerSolution:
     """Solve Algorithm 1 for the compensated steer angles θ̃comp (rad).
@@ -471,8 +475,8 @@ def _compensated_steer_angles(
     gamma: float,
     beta: float,
     geometry: RoverGeometry = ZOE,
-    tol: float = 1e-10,
-    max_iter: int = 20,
+    tol: float = NEWTON_TOL,
+    max_iter: int = NEWTON_MAX_ITER,
     fixed: float | None = None,
 ) -> SteerSolution:
     """Solve Algorithm 1 for finite floats: :func:`compensated_steer_angles` without the checks."""
