@@ -389,7 +389,7 @@ def wall_time(cmd: list[str]) -> float:
 
 def run(quick: bool, full: bool) -> dict[str, Any]:
     """Run every benchmark and return the results."""
-    seconds, repeats = (0.5, 1) if quick else (10.0, 5)  # simulated seconds per repeat
+    seconds, repeats = (0.5, 1) if quick else (10.0, 9)  # simulated seconds per repeat
     res: dict[str, Any] = {
         "machine": {
             "cpus": os.cpu_count(),
