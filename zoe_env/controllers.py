@@ -103,7 +103,8 @@ class _Base:
         """Return (action, None) for one observation (OBS_SIZE,) or a batch (n, OBS_SIZE).
 
         ``episode_start`` (bool per env) resets that env's memory; the first call after
-        construction or :meth:`reset` starts fresh too.
+        construction or :meth:`reset` starts fresh too. Raises ValueError for a wrong shape or a
+        non-finite value, naming the observation fields that hold one.
         """
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
