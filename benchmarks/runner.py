@@ -205,11 +205,88 @@ def _timed(fn: Callable[..., float], *args: Any) -> float:
     return done / (time.perf_counter() - start)
 
 
-def _step_vector(venv: Any, acts: NDArray[np.float32]) -> int:
-    """Step the vector env through ``acts``; return the env steps taken, summed over its workers."""
-    for a in acts:
-        venv.step(a)
-    return acts.shape[0] * acts.shape[1]
+class _StepClock(gym.Wrapper):  # type: ignore[type-arg]
+    """Record the wall seconds of each step and reset inside a vector env's worker."""
+
+    def __init__(self, env: Any) -> None:
+        super().__init__(env)
+        self.busy: list[float] = []
+
+    def step(self, action: Any) -> Any:
+        start = time.perf_counter()
+        out = self.env.step(action)
+        self.busy.append(time.perf_counter() - start)
+        return out
+
+    def reset(self, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        out = self.env.reset(**kwargs)
+        self.busy.append(time.perf_counter() - start)
+        return out
+
+    def take_busy(self) -> list[float]:
+        """Return the times recorded since the last call, and forget them."""
+        busy, self.busy = self.busy, []
+        return busy
+
+
+def lock_step(venv: Any, seed: int, actions: NDArray[np.float32]) -> dict[str, float]:
+    """Drive a vector env of ``_StepClock`` workers; return where each vector step's wall time went.
+
+    ``busy_ms`` is the mean of the workers' own step times, ``slowest_ms`` the slowest worker's
+    at each step (a lock-step vector env waits for it), ``wall_ms`` the vector step as the
+    caller sees it; ``lock_step_factor`` = slowest / busy, and ``round_trip_ms`` = wall - slowest
+    (the pipes, the parent's own work and the workers' wake-ups).
+    """
+    wall, _ = drive_vector(venv, seed, actions)
+    # each worker's first record is the drive's own reset, outside the timing
+    busy = np.array([times[1:] for times in venv.call("take_busy")])
+    slowest = float(busy.max(axis=0).sum())
+    steps = actions.shape[0]
+    return {
+        "busy_ms": float(busy.mean(axis=0).sum()) / steps * 1e3,
+        "slowest_ms": slowest / steps * 1e3,
+        "wall_ms": wall / steps * 1e3,
+        "lock_step_factor": slowest / float(busy.mean(axis=0).sum()),
+        "round_trip_ms": (wall - slowest) / steps * 1e3,
+    }
+
+
+def _reset_vector(venv: Any, seed: int) -> None:
+    """Reset every worker of ``venv``, worker ``i`` with ``seed + i`` (both classes' convention)."""
+    if isinstance(venv, gym.vector.VectorEnv):
+        venv.reset(seed=seed)
+    else:  # an SB3 VecEnv takes its seeds before the reset
+        venv.seed(seed)
+        venv.reset()
+
+
+def drive_vector(venv: Any, seed: int, actions: NDArray[np.float32]) -> tuple[float, NDArray[Any]]:
+    """Reset ``venv`` with ``seed`` (untimed), step it through ``actions``; return seconds and last obs.
+
+    ``actions`` is (steps, workers, 4): worker ``i`` drives the trajectory of seed ``seed + i``
+    under ``actions[:, i]``, the same one a one-worker vector env drives from ``seed + i``.
+    """
+    _reset_vector(venv, seed)
+    obs = None
+    start = time.perf_counter()
+    for a in actions:
+        obs = venv.step(a)[0]
+    return time.perf_counter() - start, np.asarray(obs)
+
+
+def _drive_direct(env: Any, seed: int, actions: NDArray[np.float32]) -> float:
+    """Drive one env in this process from ``seed`` through ``actions`` (steps, 4); return seconds.
+
+    An episode's end resets it inside the timing, as a vector env's worker does.
+    """
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return time.perf_counter() - start
 
 
 def vector_scaling(
@@ -225,11 +302,13 @@ def vector_scaling(
     ``seconds / repeats`` of wall time per round: the bare mj_step loop in 1 and then 2 pool
     processes (no env, no pipes: what the cores themselves give), one env stepped in this
     process, and each vector env with 1 and then 2 workers (the idle ones block on their pipes).
-    Every figure is the median over the rounds, and so is each ratio, taken within its round: a
-    vector env's scaling, that scaling as a fraction of the same round's ceiling (``_of_ceiling``)
-    and its one worker's rate over the in-process env's (``_one_worker_vs_direct``: what the pipe
-    costs). Measured in separate runs seconds apart, one 1-process rate of 4 s had varied from 335
-    to 427 steps/s on this machine, and the ceiling from 1.43 to 1.99.
+    Every figure of a round is the same work: two random-action trajectories from that round's
+    seeds, driven one after the other by one process and at once by two workers (when each side
+    drove trajectories of its own, one side's mean env step had cost 7-19 % more than the other's
+    in three runs, and a vector env had "scaled" past the cores' ceiling). Every figure is the median over the rounds, and so is each ratio, taken within its
+    round: a vector env's scaling, that scaling as a fraction of the same round's ceiling
+    (``_of_ceiling``) and its one worker's rate over the in-process env's
+    (``_one_worker_vs_direct``: what the pipe costs).
     """
     import multiprocessing as mp
 
@@ -241,31 +320,19 @@ def vector_scaling(
     steps = max(4, round(seconds / repeats / 6 * 400))
     rng = np.random.default_rng(0)
 
-    def acts(n: int, count: int) -> NDArray[np.float32]:
-        return rng.uniform(-1, 1, size=(count, n, 4)).astype(np.float32)
-
     def make(name: str, n: int) -> Any:
         fns = [lambda: gym.make(env_id, **kwargs)] * n
         if name == "async_vector_env":
-            venv = gym.vector.AsyncVectorEnv(fns, context="fork")
-            venv.reset(seed=0)
-        else:
-            venv = SubprocVecEnv(fns, start_method="fork")
-            venv.seed(0)
-            venv.reset()
-        return venv
+            return gym.vector.AsyncVectorEnv(fns, context="fork")
+        return SubprocVecEnv(fns, start_method="fork")
 
     names = [key for _, key in _VECTOR_LABELS]
     venvs = {(name, n): make(name, n) for name in names for n in (1, 2)}
     direct = gym.make(env_id, **kwargs)
-    direct.reset(seed=0)
-
-    def step_direct(actions: NDArray[np.float32]) -> int:
-        for a in actions[:, 0]:
-            _, _, terminated, truncated, _ = direct.step(a)
-            if terminated or truncated:  # as a vector env's worker does, inside the timing
-                direct.reset()
-        return actions.shape[0]
+    clocked = {  # where a lock-step vector step's time goes, with 1 and 2 workers
+        n: gym.vector.AsyncVectorEnv([lambda: _StepClock(gym.make(env_id, **kwargs))] * n, context="fork")
+        for n in (1, 2)
+    }
 
     pool = mp.get_context("fork").Pool(2) if raw else None
     if pool is not None:
@@ -276,8 +343,9 @@ def vector_scaling(
         rounds.setdefault(key, []).append(value)
 
     raw_steps = steps  # control steps of the bare loop: about 4x a vector env's rate, 7 s simulated
+    half = max(2, steps // 2)  # steps of each of the round's two trajectories
     try:
-        for _ in range(repeats):
+        for r in range(repeats):
             ceiling = 0.0
             if pool is not None:
                 one = _timed(pool.apply, _raw_physics_burst, (raw_steps,))
@@ -286,22 +354,29 @@ def vector_scaling(
                 record("raw_physics_1", one)
                 record("raw_physics_2", two)
                 record("raw_physics_scaling", ceiling)
-            # the actions are drawn before each timing, in the same order as always
-            single = acts(1, steps)
-            in_process = _timed(step_direct, single)
+            # the round's two trajectories: seeds seed and seed + 1, under actions[:, 0] and [:, 1]
+            seed = 2 * r
+            actions = rng.uniform(-1, 1, size=(half, 2, 4)).astype(np.float32)
+            in_process = 2 * half / sum(_drive_direct(direct, seed + i, actions[:, i]) for i in (0, 1))
             record("direct", in_process)
             for name in names:
-                first, second = acts(1, steps), acts(2, steps // 2)
-                one = _timed(_step_vector, venvs[name, 1], first)
-                two = _timed(_step_vector, venvs[name, 2], second)
+                single = venvs[name, 1]
+                each = [drive_vector(single, seed + i, actions[:, i : i + 1])[0] for i in (0, 1)]
+                one = 2 * half / sum(each)
+                two = 2 * half / drive_vector(venvs[name, 2], seed, actions)[0]
                 record(f"{name}_1", one)
                 record(f"{name}_2", two)
                 record(f"{name}_scaling", two / one)
                 record(f"{name}_one_worker_vs_direct", one / in_process)
                 if pool is not None:
                     record(f"{name}_of_ceiling", two / one / ceiling)
+            for i in (0, 1):
+                for key, value in lock_step(clocked[1], seed + i, actions[:, i : i + 1]).items():
+                    record(f"clocked_1_{key}", value)
+            for key, value in lock_step(clocked[2], seed, actions).items():
+                record(f"clocked_2_{key}", value)
     finally:
-        for venv in venvs.values():
+        for venv in [*venvs.values(), *clocked.values()]:
             venv.close()
         direct.close()
         if pool is not None:
@@ -544,6 +619,12 @@ def table(res: dict[str, Any]) -> str:
         + ", ".join(f"{label} {v[f'{key}_of_ceiling']:.2f}" for label, key in _VECTOR_LABELS)
         + f"; one worker vs one env in-process ({v['direct']:.0f} steps/s) "
         + ", ".join(f"{label} {v[f'{key}_one_worker_vs_direct']:.2f}" for label, key in _VECTOR_LABELS)
+    )
+    lines.append(
+        "  an AsyncVectorEnv step, timed in its workers: 1 worker "
+        f"{v['clocked_1_busy_ms']:.2f} ms of env step + {v['clocked_1_round_trip_ms']:.2f} ms round trip; "
+        f"2 workers {v['clocked_2_busy_ms']:.2f} ms, the slower {v['clocked_2_slowest_ms']:.2f} ms "
+        f"(lock step x{v['clocked_2_lock_step_factor']:.3f}) + {v['clocked_2_round_trip_ms']:.2f} ms"
     )
     lines.append(
         "2-process scaling with info_truth=True: " + vector_classes(res["vector_scaling_info_truth_on"])

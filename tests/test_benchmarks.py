@@ -7,6 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+import zoe_env  # noqa: F401  (registers the env ids)
+from benchmarks.runner import drive_vector
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -31,6 +38,10 @@ def test_benchmark_runner_quick(tmp_path):
     for name in ("async_vector_env", "subproc_vec_env"):
         assert scaling[f"{name}_of_ceiling"] > 0 and scaling[f"{name}_one_worker_vs_direct"] > 0
     assert len(scaling["rounds"]["raw_physics_scaling"]) == len(scaling["rounds"]["direct"]) >= 1
+    # a lock-step vector env waits for its slower worker: never less than the workers' mean
+    assert scaling["clocked_1_lock_step_factor"] == 1.0 and scaling["clocked_2_lock_step_factor"] >= 1.0
+    assert scaling["clocked_2_slowest_ms"] >= scaling["clocked_2_busy_ms"] > 0
+    assert "lock step x" in done.stdout
     assert res["vector_scaling_info_truth_on"]["env_kwargs"] == {"info_truth": True}
     assert "rough, info_truth=True" in res["raw_and_env_per_preset"]
     assert res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
@@ -44,3 +55,30 @@ def test_benchmark_runner_quick(tmp_path):
     assert res["reset_settling_ms"]["ZoeRough-v0"] > 0 and res["reset_ms"]["ZoeRough-v0"] > 0
     rough = res["raw_and_env_per_preset"]["rough"]
     assert rough["raw_real_time_factor"] > 0 and rough["real_time_factor"] > 0
+
+
+def test_one_and_two_workers_drive_the_same_trajectories():
+    """The 2-process scaling's premise: one worker from seed s + 1 is worker 1 of two from s."""
+    rng = np.random.default_rng(3)
+    # forward with noise, so that both rovers leave the flat start pad onto their seeds' terrain
+    actions = np.clip(0.6 + 0.3 * rng.standard_normal((40, 2, 4)), -1, 1).astype(np.float32)
+    fns = [lambda: gym.make("ZoeRough-v0")]
+    classes = (
+        lambda n: gym.vector.AsyncVectorEnv(fns * n, context="fork"),  # as the runner makes them
+        lambda n: SubprocVecEnv(fns * n, start_method="fork"),
+    )
+    for make in classes:
+        one, two = make(1), make(2)
+        try:
+            each = [drive_vector(one, 7 + i, actions[:, i : i + 1])[1][0] for i in (0, 1)]
+            seconds, both = drive_vector(two, 7, actions)
+            again = drive_vector(one, 8, actions[:, :1])[1][0]  # seed 8 under worker 0's actions
+        finally:
+            one.close()
+            two.close()
+        assert seconds > 0 and both.shape == (2, *each[0].shape)
+        np.testing.assert_array_equal(both[0], each[0])
+        np.testing.assert_array_equal(both[1], each[1])
+        # and the seed and the actions each change the trajectory, so the match is not trivial
+        assert not np.array_equal(each[0], each[1]) and not np.array_equal(again, each[1])
+        assert not np.array_equal(again, each[0])
