@@ -230,24 +230,31 @@ class _StepClock(gym.Wrapper):  # type: ignore[type-arg]
         return busy
 
 
-def lock_step(venv: Any, seed: int, actions: NDArray[np.float32]) -> dict[str, float]:
-    """Drive a vector env of ``_StepClock`` workers; return where each vector step's wall time went.
+def clocked_drive(venv: Any, seed: int, actions: NDArray[np.float32]) -> tuple[float, NDArray[Any]]:
+    """Drive a vector env of ``_StepClock`` workers (``drive_vector``).
+
+    Return the wall seconds and the workers' own step times, shaped (workers, steps).
+    """
+    wall, _ = drive_vector(venv, seed, actions)
+    # each worker's first record is the drive's own reset, outside the timing
+    return wall, np.array([times[1:] for times in venv.call("take_busy")])
+
+
+def lock_step(wall: float, busy: NDArray[Any]) -> dict[str, float]:
+    """Return where a vector step's wall time went, from a ``clocked_drive``.
 
     ``busy_ms`` is the mean of the workers' own step times, ``slowest_ms`` the slowest worker's
     at each step (a lock-step vector env waits for it), ``wall_ms`` the vector step as the
     caller sees it; ``lock_step_factor`` = slowest / busy, and ``round_trip_ms`` = wall - slowest
     (the pipes, the parent's own work and the workers' wake-ups).
     """
-    wall, _ = drive_vector(venv, seed, actions)
-    # each worker's first record is the drive's own reset, outside the timing
-    busy = np.array([times[1:] for times in venv.call("take_busy")])
-    slowest = float(busy.max(axis=0).sum())
-    steps = actions.shape[0]
+    steps = busy.shape[1]
+    mean, slowest = float(busy.mean(axis=0).sum()), float(busy.max(axis=0).sum())
     return {
-        "busy_ms": float(busy.mean(axis=0).sum()) / steps * 1e3,
+        "busy_ms": mean / steps * 1e3,
         "slowest_ms": slowest / steps * 1e3,
         "wall_ms": wall / steps * 1e3,
-        "lock_step_factor": slowest / float(busy.mean(axis=0).sum()),
+        "lock_step_factor": slowest / mean,
         "round_trip_ms": (wall - slowest) / steps * 1e3,
     }
 
@@ -305,10 +312,15 @@ def vector_scaling(
     Every figure of a round is the same work: two random-action trajectories from that round's
     seeds, driven one after the other by one process and at once by two workers (when each side
     drove trajectories of its own, one side's mean env step had cost 7-19 % more than the other's
-    in three runs, and a vector env had "scaled" past the cores' ceiling). Every figure is the median over the rounds, and so is each ratio, taken within its
-    round: a vector env's scaling, that scaling as a fraction of the same round's ceiling
-    (``_of_ceiling``) and its one worker's rate over the in-process env's
-    (``_one_worker_vs_direct``: what the pipe costs).
+    in three runs, and a vector env had "scaled" past the cores' ceiling). Every figure is the
+    median over the rounds, and so is each ratio, taken within its round: a vector env's
+    scaling, that scaling as a fraction of the same round's ceiling (``_of_ceiling``) and its one
+    worker's rate over the in-process env's (``_one_worker_vs_direct``: what the pipe costs).
+    An AsyncVectorEnv of ``_StepClock`` workers, with 1 and with 2 workers, drives the same
+    trajectories once more to split a vector step into the workers' own step, the wait for the
+    slower of two (``lock_step``) and the round trip (``clocked_1_*``, ``clocked_2_*``), and
+    ``trajectories_lock_step_factor`` is the wait that the two trajectories' own step-to-step
+    variation would cost, from the one worker's step times.
     """
     import multiprocessing as mp
 
@@ -370,10 +382,15 @@ def vector_scaling(
                 record(f"{name}_one_worker_vs_direct", one / in_process)
                 if pool is not None:
                     record(f"{name}_of_ceiling", two / one / ceiling)
-            for i in (0, 1):
-                for key, value in lock_step(clocked[1], seed + i, actions[:, i : i + 1]).items():
+            singles = [clocked_drive(clocked[1], seed + i, actions[:, i : i + 1]) for i in (0, 1)]
+            for wall, busy in singles:
+                for key, value in lock_step(wall, busy).items():
                     record(f"clocked_1_{key}", value)
-            for key, value in lock_step(clocked[2], seed, actions).items():
+            # the same two trajectories one after the other: what their own step-to-step variation
+            # costs any lock-step pair of workers, with no second process in the way
+            pair = np.concatenate([busy for _, busy in singles])
+            record("trajectories_lock_step_factor", lock_step(0.0, pair)["lock_step_factor"])
+            for key, value in lock_step(*clocked_drive(clocked[2], seed, actions)).items():
                 record(f"clocked_2_{key}", value)
     finally:
         for venv in [*venvs.values(), *clocked.values()]:
@@ -624,7 +641,8 @@ def table(res: dict[str, Any]) -> str:
         "  an AsyncVectorEnv step, timed in its workers: 1 worker "
         f"{v['clocked_1_busy_ms']:.2f} ms of env step + {v['clocked_1_round_trip_ms']:.2f} ms round trip; "
         f"2 workers {v['clocked_2_busy_ms']:.2f} ms, the slower {v['clocked_2_slowest_ms']:.2f} ms "
-        f"(lock step x{v['clocked_2_lock_step_factor']:.3f}) + {v['clocked_2_round_trip_ms']:.2f} ms"
+        f"(lock step x{v['clocked_2_lock_step_factor']:.3f}; the same two trajectories one after the "
+        f"other x{v['trajectories_lock_step_factor']:.3f}) + {v['clocked_2_round_trip_ms']:.2f} ms"
     )
     lines.append(
         "2-process scaling with info_truth=True: " + vector_classes(res["vector_scaling_info_truth_on"])

@@ -41,6 +41,7 @@ def test_benchmark_runner_quick(tmp_path):
     # a lock-step vector env waits for its slower worker: never less than the workers' mean
     assert scaling["clocked_1_lock_step_factor"] == 1.0 and scaling["clocked_2_lock_step_factor"] >= 1.0
     assert scaling["clocked_2_slowest_ms"] >= scaling["clocked_2_busy_ms"] > 0
+    assert scaling["trajectories_lock_step_factor"] >= 1.0
     assert "lock step x" in done.stdout
     assert res["vector_scaling_info_truth_on"]["env_kwargs"] == {"info_truth": True}
     assert "rough, info_truth=True" in res["raw_and_env_per_preset"]
