@@ -472,6 +472,36 @@ def profile_step(env_id: str = "ZoeRough-v0", steps: int = 200) -> dict[str, flo
     return out
 
 
+def step_spread(env_id: str = "ZoeRough-v0", steps: int = 600) -> dict[str, float]:
+    """Return how the env step's time varies from step to step under random actions, and why.
+
+    The lock step of a vector env waits for its slower worker, so the spread of one env's step
+    times is what it pays. Returned: the coefficient of variation of the step's wall time and
+    of MuJoCo's collision time within the same step (``data.timer``), and their correlation.
+    """
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    collision = env.unwrapped.data.timer[mujoco.mjtTimer.mjTIMER_POS_COLLISION]
+    rng = np.random.default_rng(0)
+    walls, collisions = [], []
+    for a in rng.uniform(-1, 1, size=(steps, 4)).astype(np.float32):
+        before = collision.duration
+        start = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(a)
+        walls.append(time.perf_counter() - start)
+        collisions.append(collision.duration - before)
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    wall, coll = np.array(walls), np.array(collisions)
+    return {
+        "steps": steps,
+        "step_cv": float(wall.std() / wall.mean()),
+        "collision_cv": float(coll.std() / coll.mean()),
+        "correlation": float(np.corrcoef(wall, coll)[0, 1]),
+    }
+
+
 def wall_time(cmd: list[str]) -> float:
     """Return the wall time (s) of a command."""
     start = time.perf_counter()
@@ -538,6 +568,7 @@ def run(quick: bool, full: bool) -> dict[str, Any]:
     res["video_fps_480"] = video_fps(480, 480, 5 if quick else 40)
     res["memory"] = peak_memory_mb()
     res["profile_rough_step_pct"] = profile_step()
+    res["step_spread"] = step_spread(steps=100 if quick else 600)
     if full:
         with tempfile.TemporaryDirectory() as tmp:
             zoe = [sys.executable, "-m", "zoe_env.cli"]
@@ -656,6 +687,12 @@ def table(res: dict[str, Any]) -> str:
     lines.append(
         "MuJoCo step on rough terrain (data.timer): "
         + ", ".join(f"{k} {v:.0f} %" for k, v in res["profile_rough_step_pct"].items())
+    )
+    spread = res["step_spread"]
+    lines.append(
+        f"  from step to step, {spread['steps']} random-action steps: the env step's spread (CV) "
+        f"{spread['step_cv']:.2f}, the collision's {spread['collision_cv']:.2f}, "
+        f"correlated {spread['correlation']:.2f}"
     )
     for key in ("wall_leaderboard_s", "wall_leaderboard_second_run_s", "wall_reproduce_s"):
         if key in res:

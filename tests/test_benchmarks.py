@@ -43,6 +43,8 @@ def test_benchmark_runner_quick(tmp_path):
     assert scaling["clocked_2_slowest_ms"] >= scaling["clocked_2_busy_ms"] > 0
     assert scaling["trajectories_lock_step_factor"] >= 1.0
     assert "lock step x" in done.stdout
+    spread = res["step_spread"]
+    assert spread["step_cv"] > 0 and spread["collision_cv"] > 0 and -1 <= spread["correlation"] <= 1
     assert res["vector_scaling_info_truth_on"]["env_kwargs"] == {"info_truth": True}
     assert "rough, info_truth=True" in res["raw_and_env_per_preset"]
     assert res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
