@@ -240,6 +240,14 @@ def clocked_drive(venv: Any, seed: int, actions: NDArray[np.float32]) -> tuple[f
     return wall, np.array([times[1:] for times in venv.call("take_busy")])
 
 
+def lock_step_factor(busy: NDArray[Any]) -> float:
+    """Return the workers' slowest step time at each step over their mean, summed over the steps.
+
+    ``busy`` is (workers, steps): what a lock-step vector env of these workers waits for.
+    """
+    return float(busy.max(axis=0).sum()) / float(busy.mean(axis=0).sum())
+
+
 def lock_step(wall: float, busy: NDArray[Any]) -> dict[str, float]:
     """Return where a vector step's wall time went, from a ``clocked_drive``.
 
@@ -254,7 +262,7 @@ def lock_step(wall: float, busy: NDArray[Any]) -> dict[str, float]:
         "busy_ms": mean / steps * 1e3,
         "slowest_ms": slowest / steps * 1e3,
         "wall_ms": wall / steps * 1e3,
-        "lock_step_factor": slowest / mean,
+        "lock_step_factor": lock_step_factor(busy),
         "round_trip_ms": (wall - slowest) / steps * 1e3,
     }
 
@@ -389,7 +397,7 @@ def vector_scaling(
             # the same two trajectories one after the other: what their own step-to-step variation
             # costs any lock-step pair of workers, with no second process in the way
             pair = np.concatenate([busy for _, busy in singles])
-            record("trajectories_lock_step_factor", lock_step(0.0, pair)["lock_step_factor"])
+            record("trajectories_lock_step_factor", lock_step_factor(pair))
             for key, value in lock_step(*clocked_drive(clocked[2], seed, actions)).items():
                 record(f"clocked_2_{key}", value)
     finally:

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import zoe_env  # noqa: F401  (registers the env ids)
-from benchmarks.runner import drive_vector
+from benchmarks.runner import drive_vector, lock_step
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -85,3 +86,15 @@ def test_one_and_two_workers_drive_the_same_trajectories():
         # and the seed and the actions each change the trajectory, so the match is not trivial
         assert not np.array_equal(each[0], each[1]) and not np.array_equal(again, each[1])
         assert not np.array_equal(again, each[0])
+
+
+def test_lock_step_splits_a_vector_step_into_the_slower_worker_and_the_round_trip():
+    # two workers, two steps: 1 ms and 3 ms for the first, 2 ms and 1 ms for the second
+    busy = np.array([[1e-3, 3e-3], [2e-3, 1e-3]])
+    split = lock_step(10e-3, busy)  # 10 ms of wall time for the two vector steps
+    assert split["slowest_ms"] == pytest.approx((2 + 3) / 2)  # the slower worker at each step
+    assert split["busy_ms"] == pytest.approx((1.5 + 2) / 2)
+    assert split["lock_step_factor"] == pytest.approx(5 / 3.5)
+    assert split["round_trip_ms"] == pytest.approx((10 - 5) / 2) and split["wall_ms"] == pytest.approx(5)
+    # one worker waits for nobody
+    assert lock_step(4e-3, busy[:1])["lock_step_factor"] == 1.0
