@@ -52,8 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run", type=Path, help="a training run folder (agents/runs/<name>)")
     p.add_argument("--algo", default="SAC")
     p.add_argument("--scale", type=float, default=0.1, help="the run's residual_scale")
-    p.add_argument("--mode", default="add", help="the run's residual_mode (add or mul)")
+    p.add_argument("--mode", default="add", help="the run's residual_mode (add, mul or turn)")
     p.add_argument("--deadband", type=float, default=0.0, help="the run's residual_deadband")
+    p.add_argument("--gate", type=float, default=0.0, help="the run's residual_gate (rad/s)")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS))
     p.add_argument("--seeds", default="100000-100019", help="tuning-range seeds, A-B")
     p.add_argument(
@@ -92,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                 shutil.copy(stats, folder / NORMALIZATION_FILE)
             spec = (
                 f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}:{args.mode}"
-                f":{args.deadband}"
+                f":{args.deadband}:{args.gate}"
             )
             sub = parse_submission(spec)
             evaluate([sub], suite, store, args.scenarios, dict.fromkeys(args.scenarios, seeds), args.workers)

@@ -160,6 +160,7 @@ def make_env(
     mode: str = "add",
     deadband: float = 0.0,
     heading_reference: str = "body",
+    gate: float = 0.0,
 ) -> Any:
     """Return one env: the registered id, randomised by ``env_kwargs``, a residual on Kinematic3D.
 
@@ -184,6 +185,7 @@ def make_env(
         correction_cost=correction_cost,
         mode=mode,
         deadband=deadband,
+        gate=gate,
     )
 
 
@@ -206,6 +208,7 @@ def main(argv: list[str] | None = None) -> str:
     mode = str(hp.pop("residual_mode", "add"))  # zoe_env.wrappers.RESIDUAL_MODES
     deadband = float(hp.pop("residual_deadband", 0.0))  # zoe_env.wrappers.dead_zone
     heading_reference = str(hp.pop("heading_reference", "body"))  # axle_heading_reward
+    gate = float(hp.pop("residual_gate", 0.0))  # zoe_env.wrappers.TerrainGate's threshold, rad/s
     env_kwargs = dict(hp.pop("env_kwargs", {}))
     # env i of n_envs gets env_kwargs updated by variant i mod len(variants) (e.g. straight
     # paths on one terrain, arcs on another); the validation env runs each variant once
@@ -229,6 +232,7 @@ def main(argv: list[str] | None = None) -> str:
                 "residual_mode": mode,
                 "residual_deadband": deadband,
                 "heading_reference": heading_reference,
+                "residual_gate": gate,
                 "normalize_obs": normalize,
                 "env_kwargs": env_kwargs,
                 "env_variants": variants,
@@ -241,7 +245,9 @@ def main(argv: list[str] | None = None) -> str:
         kwargs = {**env_kwargs, **variants[i % len(variants)]}
 
         def make() -> Any:
-            env = make_env(args.env_id, kwargs, scale, correction_cost, mode, deadband, heading_reference)
+            env = make_env(
+                args.env_id, kwargs, scale, correction_cost, mode, deadband, heading_reference, gate
+            )
             return Monitor(env, filename=monitor and f"{monitor}/{i}")
 
         return make

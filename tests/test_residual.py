@@ -245,7 +245,7 @@ def test_a_correction_within_the_deadband_drives_as_the_base_and_costs_nothing()
     assert info["reward_correction"] == pytest.approx(-5.0 * (0.25 * 0.5) ** 2, rel=1e-6)
 
 
-def test_residual_specs_name_a_bad_scale_mode_or_deadband(tmp_path):
+def test_residual_specs_name_a_bad_scale_mode_deadband_or_gate(tmp_path):
     from zoe_env.leaderboard.submission import parse_submission
 
     model = tmp_path / "m.zip"
@@ -261,8 +261,12 @@ def test_residual_specs_name_a_bad_scale_mode_or_deadband(tmp_path):
     for bad in ("wide", "1.0", "-0.1"):
         with pytest.raises(ValueError, match="DEADBAND"):
             parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul:{bad}")
-    with pytest.raises(ValueError, match="DEADBAND"):  # the usage names the field
-        parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul:0.2:extra")
+    parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:turn:0.0:0.07")
+    for bad in ("open", "-0.07", "nan"):
+        with pytest.raises(ValueError, match="GATE"):
+            parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:turn:0.0:{bad}")
+    with pytest.raises(ValueError, match="GATE"):  # the usage names the field
+        parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul:0.2:0.07:extra")
 
 
 def test_the_shipped_agent_loads_and_acts_on_the_current_observation_layout():
@@ -284,18 +288,18 @@ def test_the_shipped_agent_loads_and_acts_on_the_current_observation_layout():
         assert policy.model.observation_space.shape == (interface.OBS_SIZE + 4,)
         env = gym.make("ZoeRough-v0", sensor_noise=1.0)
         obs, _ = env.reset(seed=0)
-        start = True
-        for _ in range(20):
-            action, _ = policy.predict(obs, episode_start=np.array([start]))
-            start = False
+        base = Kinematic3D(dt=0.05)  # the base alone, fed the same observations
+        corrected = 0
+        for k in range(200):
+            start = np.array([k == 0])
+            action, _ = policy.predict(obs, episode_start=start)
             assert action.shape == (4,) and np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1)
+            base_action, _ = base.predict(obs, episode_start=start)
+            corrected += not np.array_equal(action, base_action)
             obs, *_ = env.step(action)
-        # the correction is not zero: the agent acts, not only its base
-        base = Kinematic3D(dt=0.05)
-        base_action, _ = base.predict(obs, episode_start=np.array([True]))
-        policy.base.reset()
-        full, _ = policy.predict(obs, episode_start=np.array([True]))
-        assert not np.array_equal(full, base_action)
+        # on rough ground the correction is not zero (a terrain gate opens within a few seconds):
+        # the agent acts, not only its base
+        assert corrected > 20
 
 
 def test_the_leaderboards_residual_policy_applies_the_specs_deadband():
@@ -319,3 +323,130 @@ def test_the_leaderboards_residual_policy_applies_the_specs_deadband():
     start = np.array([True])
     assert quiet.predict(obs, episode_start=start)[0].tobytes() == base.tobytes()
     np.testing.assert_allclose(loud.predict(obs, episode_start=start)[0], base * (1 + 0.25 * 0.5), rtol=1e-6)
+
+
+def _obs_with(axle_roll: float, pitch: float) -> np.ndarray:
+    obs = np.zeros(interface.OBS_SIZE)
+    obs[interface.field_slice("axle_roll")] = axle_roll
+    obs[interface.field_slice("pitch")] = pitch
+    return obs
+
+
+def test_terrain_gate_averages_the_tilt_rate_and_opens_at_its_threshold():
+    from zoe_env.wrappers import TerrainGate
+
+    gate = TerrainGate(0.07, dt=0.05, time_constant=5.0)
+    for _ in range(200):  # a rover standing still on a slope: no tilt rate, shut
+        assert not gate.update(_obs_with(0.2, -0.1))
+    assert gate.level == 0.0
+    gate.reset()
+    # the axle rocking by 0.002 rad a step and the pitch by 0.001: 0.06 rad/s, under the threshold
+    levels = []
+    for k in range(400):
+        opened = gate.update(_obs_with(0.002 * (k % 2), 0.001 * (k % 2)))
+        levels.append(gate.level)
+        assert not opened
+    alpha = 0.05 / 5.0
+    np.testing.assert_allclose(levels[-1], 0.06 * (1 - (1 - alpha) ** 399), rtol=1e-9)
+    gate.reset()  # twice that rate: the level passes 0.07 after 5 s x ln(0.12 / 0.05) = 4.4 s
+    opened_at = next(k for k in range(400) if gate.update(_obs_with(0.004 * (k % 2), 0.002 * (k % 2))))
+    assert opened_at == int(np.ceil(np.log(0.05 / 0.12) / np.log(1 - alpha)))  # the 88th rate
+    assert TerrainGate(0.0, dt=0.05).update(_obs_with(0.0, 0.0))  # threshold 0: always open
+    for kwargs, match in (
+        ({"threshold": -0.1}, "threshold"),
+        ({"threshold": float("nan")}, "threshold"),
+        ({"threshold": 0.07, "time_constant": 0.0}, "time constant"),
+        ({"threshold": 0.07, "dt": -1.0}, "dt"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            TerrainGate(**{"dt": 0.05, **kwargs})
+    with pytest.raises(ValueError, match="one observation"):
+        gate.update(np.zeros(5))
+
+
+def test_turn_mode_is_one_value_on_the_turn_pattern_and_turns_zoe_clockwise():
+    from zoe_env.wrappers import TURN_PATTERN, residual_action
+
+    base = np.array([0.4, 0.4, 0.4, 0.4], dtype=np.float32)
+    out = residual_action(base, np.array([0.5], dtype=np.float32), 0.2, "turn")
+    np.testing.assert_allclose(out, base * (1 + 0.2 * 0.5 * np.array(TURN_PATTERN)), rtol=1e-6)
+    assert residual_action(base, np.zeros(1), 0.2, "turn").tobytes() == base.tobytes()
+    with pytest.raises(ValueError, match="one value"):
+        residual_action(base, np.ones(4), 0.2, "turn")
+    wrapped = ResidualAction(
+        gym.make("ZoeFlat-v0"), Kinematic3D(), scale=0.25, mode="turn", correction_cost=2.0
+    )
+    assert wrapped.action_space.shape == (1,)
+    wrapped.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(1,\)"):
+        wrapped.step(np.zeros(4, dtype=np.float32))
+    for _ in range(100):  # 5 s of a positive turn on flat ground: Zoë yaws clockwise (right)
+        obs, _, _, _, info = wrapped.step(np.ones(1, dtype=np.float32))
+    assert info["reward_correction"] == pytest.approx(-2.0 * 4 * 0.25**2)  # charged on each wheel
+    assert interface.read_observation(obs[: interface.OBS_SIZE])["yaw"] < -0.05
+
+
+def test_a_shut_gate_drives_the_paper_ramp_as_the_base_bitwise_whatever_the_agent():
+    """Over the paper's ramp on flat ground the gate of threshold 0.07 rad/s never opens."""
+    plain = gym.make("ZoeRamp-v0", terrain="ramp_left")
+    wrapped = ResidualAction(
+        gym.make("ZoeRamp-v0", terrain="ramp_left"),
+        Kinematic3D(),
+        scale=0.25,
+        mode="turn",
+        gate=0.07,
+        correction_cost=1.0,
+    )
+    base = Kinematic3D()
+    obs, _ = plain.reset(seed=100000)
+    wrapped.reset(seed=100000)
+    rng = np.random.default_rng(1)
+    done, k, peak = False, 0, 0.0
+    while not done:
+        action, _ = base.predict(obs, episode_start=np.array([k == 0]))
+        obs, r1, t1, u1, _ = plain.step(action)
+        wobs, r2, t2, u2, info = wrapped.step(rng.uniform(-1, 1, 1).astype(np.float32))
+        assert obs.tobytes() == wobs[:-4].tobytes() and (r1, t1, u1) == (r2, t2, u2)
+        assert not info["gate_open"] and info["reward_correction"] == 0.0
+        peak = max(peak, info["gate_level"])
+        done, k = t1 or u1, k + 1
+    assert k > 1000 and peak > 0.03  # the whole ramp was driven, and the ramp did tilt the rover
+
+
+class _ConstantModel:
+    """An SB3-like model that always answers ``value``."""
+
+    def __init__(self, value: np.ndarray, width: int) -> None:
+        self.value = value
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (width,))
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.value.copy(), None
+
+
+def test_the_leaderboard_residual_gates_as_training_did_on_rough_terrain():
+    """ResidualPolicy (the leaderboard's) and ResidualAction (training's) drive the same trajectory."""
+    from zoe_env.leaderboard.submission import ResidualPolicy
+
+    u = np.array([0.8], dtype=np.float32)
+    policy = ResidualPolicy(Kinematic3D(), _ConstantModel(u, interface.OBS_SIZE + 4), 0.25, "turn", gate=0.07)
+    env = gym.make("ZoeRough-v0")
+    wrapped = ResidualAction(gym.make("ZoeRough-v0"), Kinematic3D(), scale=0.25, mode="turn", gate=0.07)
+    plain = gym.make("ZoeRough-v0")
+    base = Kinematic3D()
+    obs, _ = env.reset(seed=5)
+    wrapped.reset(seed=5)
+    pobs, _ = plain.reset(seed=5)
+    opened = []
+    for k in range(300):
+        start = np.array([k == 0])
+        action, _ = policy.predict(obs, episode_start=start)
+        obs, *_ = env.step(action)
+        wobs, *_, info = wrapped.step(u)
+        assert obs.tobytes() == wobs[:-4].tobytes()
+        opened.append(info["gate_open"])
+        base_action, _ = base.predict(pobs, episode_start=start)
+        pobs, *_ = plain.step(base_action)
+    # shut at the start (its level starts at 0), then open on the rough ground
+    assert not opened[0] and sum(opened) > 100
+    assert obs.tobytes() != pobs.tobytes()  # the open gate let the correction act

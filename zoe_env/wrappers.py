@@ -8,7 +8,15 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RESIDUAL_MODES", "ResidualAction", "dead_zone", "residual_action"]
+__all__ = [
+    "RESIDUAL_MODES",
+    "TURN_PATTERN",
+    "ResidualAction",
+    "TerrainGate",
+    "action_size",
+    "dead_zone",
+    "residual_action",
+]
 
 # how a correction combines with the base action:
 #   "add": base + scale x correction: a fixed authority, the same at every speed
@@ -16,7 +24,21 @@ __all__ = ["RESIDUAL_MODES", "ResidualAction", "dead_zone", "residual_action"]
 #          authority follows the base's speed (a turn needs a wheel-speed *ratio*: at 0.15 m/s on
 #          the paper's ramp an additive 0.1 is as large as the whole command), and a rover the base
 #          holds at rest stays at rest
-RESIDUAL_MODES = ("add", "mul")
+#   "turn": one correction u, as "mul" with u x TURN_PATTERN on the four wheels: a pure turn,
+#          the only thing a heading correction needs, and one dimension for the agent to learn
+RESIDUAL_MODES = ("add", "mul", "turn")
+# FL FR RL RR: a positive u speeds the front-left and rear-right wheels and slows the others, so
+# the front axle yaws right and the rear axle left, and Zoë turns clockwise (right), against a
+# positive (left) heading error. Measured here: Kinematic3D with u = 20 x heading error (rad),
+# scale 0.25, ends the nominal rough scenario at 0.086 deg mean |final heading error| against
+# the base's 0.252 (tuning seeds 100000-100019).
+TURN_PATTERN = (1.0, -1.0, -1.0, 1.0)
+_TURN = np.array(TURN_PATTERN, dtype=np.float32)
+
+
+def action_size(mode: str) -> int:
+    """Return the number of values a residual agent's action has in ``mode``: 1 for "turn", else 4."""
+    return 1 if _check_mode(mode) == "turn" else 4
 
 
 def _check_mode(mode: str) -> str:
@@ -65,10 +87,72 @@ def residual_action(
     c = dead_zone(correction, _check_deadband(deadband))
     if not np.any(c != 0.0):
         return b
+    if mode == "turn":
+        if c.shape[-1:] != (1,):
+            raise ValueError(f"a 'turn' correction has one value, got shape {c.shape}")
+        c = c * _TURN
     scaled = np.float32(scale) * c
-    combined = b + scaled if mode == "add" else b * (np.float32(1.0) + scaled)
+    combined = b + scaled if mode == "add" else b * (np.float32(1.0) + scaled)  # "turn" is "mul"
     out: NDArray[np.float32] = np.clip(combined, -1.0, 1.0).astype(np.float32)
     return out
+
+
+def _check_gate(threshold: float, time_constant: float) -> tuple[float, float]:
+    if not (np.isfinite(threshold) and threshold >= 0.0):
+        raise ValueError(f"the gate's threshold must be a finite number >= 0 (rad/s), got {threshold!r}")
+    if not (np.isfinite(time_constant) and time_constant > 0.0):
+        raise ValueError(f"the gate's time constant must be a finite number > 0 (s), got {time_constant!r}")
+    return float(threshold), float(time_constant)
+
+
+class TerrainGate:
+    """Let a residual act only on sustained rough ground; shut it over lone obstacles and smooth ground.
+
+    The gate's level is an exponential moving average (time constant ``time_constant`` s) of how
+    fast the terrain tilts the rover, ``|Δφ| + |Δβ|`` per second: the front axle's roll and the
+    body's pitch from one observation to the next, both on the rover's own sensors. The gate is
+    open while the level is at least ``threshold`` (rad/s); a threshold of 0 keeps it open. It
+    starts shut at every episode (level 0) and reads nothing but the observations it is given.
+
+    Why: the paper's 3-D controller cancels by itself the yaw transients of a single obstacle on
+    flat ground (its ramps end within 0.014 deg of the path), and a heading correction reacting
+    to such a transient ends them 0.07-0.12 deg off. On continuously rough ground its heading
+    drifts and a correction pays. Measured here (``Kinematic3D``, tuning seeds, time constant
+    5 s, dt 0.05 s): the level peaks at 0.052 rad/s over the paper's ramps, 0.019 over the 0.15 m
+    step and 0.020 on the 10 deg side slope; on the paper's rough terrain at 0.5 m/s, after its
+    first 10 s, 90 % of the steps lie above 0.079-0.128 rad/s (3 seeds each, nominal and
+    randomised; 0.148 on the rougher preset, 0.228 at 1 m/s).
+    """
+
+    def __init__(self, threshold: float, dt: float, time_constant: float = 5.0) -> None:
+        self.threshold, self.time_constant = _check_gate(threshold, time_constant)
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
+        self.dt = float(dt)
+        from zoe_env import interface
+
+        self._phi = interface.field_slice("axle_roll").start
+        self._beta = interface.field_slice("pitch").start
+        self._size = interface.OBS_SIZE
+        self.reset()
+
+    def reset(self) -> None:
+        """Shut the gate and forget the last observation (the start of an episode)."""
+        self.level = 0.0
+        self._last: tuple[float, float] | None = None
+
+    def update(self, obs: Any) -> bool:
+        """Take the env's next observation, (OBS_SIZE,) or (1, OBS_SIZE); return whether the gate is open."""
+        arr = np.asarray(obs, dtype=np.float64)
+        if arr.shape not in ((self._size,), (1, self._size)):
+            raise ValueError(f"the gate reads one observation of shape ({self._size},), got {arr.shape}")
+        row = arr.reshape(-1)
+        now = (float(row[self._phi]), float(row[self._beta]))
+        if self._last is not None:
+            rate = (abs(now[0] - self._last[0]) + abs(now[1] - self._last[1])) / self.dt
+            self.level += (self.dt / self.time_constant) * (rate - self.level)
+        self._last = now
+        return self.threshold == 0.0 or self.level >= self.threshold
 
 
 class ResidualAction(
@@ -85,7 +169,10 @@ class ResidualAction(
     (reported as ``info["reward_correction"]``): the residual then pays for every departure from
     its base, which gives it a reason to stay near zero where the base is already right.
     ``deadband`` (in [0, 1)) passes each agent action through :func:`dead_zone` first; the cost is
-    on what remains.
+    on what remains. ``mode="turn"`` takes a one-value action (see ``RESIDUAL_MODES``).
+    ``gate`` > 0 (rad/s) puts a :class:`TerrainGate` of that threshold in front of the agent:
+    while it is shut the env gets the base action itself, whatever the agent's, and the step
+    costs nothing (``info["gate_open"]`` says which, ``info["gate_level"]`` the level).
     """
 
     def __init__(
@@ -97,6 +184,8 @@ class ResidualAction(
         correction_cost: float = 0.0,
         mode: str = "add",
         deadband: float = 0.0,
+        gate: float = 0.0,
+        gate_time_constant: float = 5.0,
     ) -> None:
         super().__init__(env)
         self.deadband = _check_deadband(deadband)
@@ -117,8 +206,12 @@ class ResidualAction(
             low = np.concatenate([inner.low, -np.ones(4)])
             high = np.concatenate([inner.high, np.ones(4)])
             self.observation_space = gym.spaces.Box(low, high, dtype=np.float64)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(action_size(self.mode),), dtype=np.float32)
         self._base = np.zeros(4, dtype=np.float32)
+        _check_gate(gate, gate_time_constant)
+        dt = float(getattr(env.unwrapped, "dt", 0.05))
+        self.gate = TerrainGate(gate, dt, gate_time_constant) if gate > 0.0 else None
+        self._open = self.gate is None
 
     def _base_action(self, obs: NDArray[np.float64], start: bool) -> NDArray[np.float32]:
         action, _ = self.base_policy.predict(obs, episode_start=np.array([start]), deterministic=True)
@@ -135,22 +228,33 @@ class ResidualAction(
         """Reset the env and the base policy; return the (augmented) observation."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._base = self._base_action(obs, True)
+        if self.gate is not None:
+            self.gate.reset()
+            self._open = self.gate.update(obs)
         return self._observe(obs), info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Combine the scaled correction with the base action (``mode``) and step the env."""
         correction = np.asarray(action, dtype=np.float32)
-        if correction.shape != (4,):
-            raise ValueError(f"the residual action must have shape (4,), got {correction.shape}")
+        shape = self.action_space.shape
+        if correction.shape != shape:
+            raise ValueError(f"the residual action must have shape {shape}, got {correction.shape}")
         if not np.all(np.isfinite(correction)):
             raise ValueError(f"the residual action must be finite, got {correction.tolist()}")
         applied = dead_zone(correction, self.deadband)  # once: for the action and for its cost
+        if not self._open:
+            applied = np.zeros_like(applied)  # the gate is shut: the base action, bit for bit
         combined = residual_action(self._base, applied, self.scale, self.mode)
         obs, reward, terminated, truncated, info = self.env.step(combined)
         info["base_action"] = self._base.copy()
         if self.correction_cost > 0.0:
-            cost = -self.correction_cost * float(np.sum((self.scale * applied.astype(np.float64)) ** 2))
+            wheels = applied * _TURN if self.mode == "turn" else applied  # the cost is per wheel
+            cost = -self.correction_cost * float(np.sum((self.scale * wheels.astype(np.float64)) ** 2))
             info["reward_correction"] = cost
             reward = float(reward) + cost
+        if self.gate is not None:
+            info["gate_open"] = self._open
+            self._open = self.gate.update(obs)
+            info["gate_level"] = self.gate.level
         self._base = self._base_action(obs, False)
         return self._observe(obs), reward, terminated, truncated, info

@@ -7,10 +7,11 @@ A submission is one of:
   stable-baselines3's ``predict(obs, state, episode_start, deterministic)``;
 * a stable-baselines3 model: ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:agents/ppo.zip``);
 * a residual model on top of a named base controller:
-  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE[:MODE[:DEADBAND]]]`` (scale of the
-  correction, default 0.1; MODE ``add`` (default) or ``mul``, as in
+  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE[:MODE[:DEADBAND[:GATE]]]]`` (scale of
+  the correction, default 0.1; MODE ``add`` (default), ``mul`` or ``turn``, as in
   :data:`zoe_env.wrappers.RESIDUAL_MODES`; DEADBAND in [0, 1), default 0, as in
-  :func:`zoe_env.wrappers.dead_zone`).
+  :func:`zoe_env.wrappers.dead_zone`; GATE the threshold in rad/s of a
+  :class:`zoe_env.wrappers.TerrainGate`, default 0: no gate).
 
 A model trained on normalised observations (SB3's ``VecNormalize``) carries its statistics in
 a ``vecnormalize.pkl`` beside the ``.zip``; it is loaded with the model and part of its hash.
@@ -91,15 +92,15 @@ def parse_submission(spec: str) -> Submission:
     base = package_hash()
     if spec.startswith("residual:"):
         parts = spec.split(":")
-        if len(parts) not in (4, 5, 6, 7) or parts[1] not in _BASES:
+        if len(parts) not in (4, 5, 6, 7, 8) or parts[1] not in _BASES:
             raise ValueError(
-                "a residual submission is residual:BASE:ALGO:PATH.zip[:SCALE[:MODE[:DEADBAND]]] "
+                "a residual submission is residual:BASE:ALGO:PATH.zip[:SCALE[:MODE[:DEADBAND[:GATE]]]] "
                 f"with BASE in {sorted(_BASES)}, got {spec!r}"
             )
         path = Path(parts[3])
         if not path.is_file():
             raise ValueError(f"SB3 model file not found: {path}")
-        _residual_options(parts)  # scale, mode and deadband must parse
+        _residual_options(parts)  # scale, mode, deadband and gate must parse
         digest = hashlib.sha256(_model_bytes(path) + spec.encode() + base.encode()).hexdigest()
         return Submission(f"residual_{parts[1]}:{path.stem}", spec, digest[:16])
     if spec.startswith("sb3:"):
@@ -128,8 +129,8 @@ _BASES = {"kinematic2d": "Kinematic2D", "kinematic3d": "Kinematic3D"}
 NORMALIZATION_FILE = "vecnormalize.pkl"  # agents/train_residual.py saves it beside each model
 
 
-def _residual_options(parts: list[str]) -> tuple[float, str, float]:
-    """Return (scale, mode, deadband) of a split residual spec; raise ValueError naming a bad one."""
+def _residual_options(parts: list[str]) -> tuple[float, str, float, float]:
+    """Return (scale, mode, deadband, gate) of a split residual spec; raise ValueError naming a bad one."""
     from zoe_env.wrappers import RESIDUAL_MODES
 
     try:
@@ -142,12 +143,18 @@ def _residual_options(parts: list[str]) -> tuple[float, str, float]:
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"a residual submission's MODE must be one of {RESIDUAL_MODES}, got {mode!r}")
     try:
-        deadband = float(parts[6]) if len(parts) == 7 else 0.0
+        deadband = float(parts[6]) if len(parts) >= 7 else 0.0
     except ValueError:
         raise ValueError(f"a residual submission's DEADBAND must be a number, got {parts[6]!r}") from None
     if not (np.isfinite(deadband) and 0.0 <= deadband < 1.0):
         raise ValueError(f"a residual submission's DEADBAND must be a number in [0, 1), got {parts[6]!r}")
-    return scale, mode, deadband
+    try:
+        gate = float(parts[7]) if len(parts) == 8 else 0.0
+    except ValueError:
+        raise ValueError(f"a residual submission's GATE must be a number (rad/s), got {parts[7]!r}") from None
+    if not (np.isfinite(gate) and gate >= 0.0):
+        raise ValueError(f"a residual submission's GATE must be a finite number >= 0, got {parts[7]!r}")
+    return scale, mode, deadband, gate
 
 
 def _model_bytes(path: Path) -> bytes:
@@ -160,19 +167,29 @@ class ResidualPolicy:
     """A base controller plus a scaled SB3 correction, combined by ``residual_action`` in ``mode``.
 
     When the model was trained on observations with the base action appended (its observation
-    space is 4 wider), the base action is appended here too.
+    space is 4 wider), the base action is appended here too. ``gate`` > 0 puts a
+    :class:`zoe_env.wrappers.TerrainGate` in front of the correction, as in training.
     """
 
-    def __init__(self, base: Any, model: Any, scale: float, mode: str = "add", deadband: float = 0.0) -> None:
+    def __init__(
+        self, base: Any, model: Any, scale: float, mode: str = "add", deadband: float = 0.0, gate: float = 0.0
+    ) -> None:
         self.base, self.model, self.scale, self.mode, self.deadband = base, model, scale, mode, deadband
         from zoe_env import interface
+        from zoe_env.wrappers import TerrainGate
 
         self.append_base = model.observation_space.shape[0] == interface.OBS_SIZE + 4
+        self.gate = TerrainGate(gate, base.dt) if gate > 0.0 else None
 
     def predict(
         self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> Any:
         base, _ = self.base.predict(obs, episode_start=episode_start)
+        if self.gate is not None:
+            if episode_start is None or np.any(episode_start):
+                self.gate.reset()
+            if not self.gate.update(obs):
+                return np.asarray(base, dtype=np.float32), None  # shut: the base action itself
         agent_obs = np.concatenate([obs, base], axis=-1) if self.append_base else obs
         correction, _ = self.model.predict(agent_obs, deterministic=True)
         from zoe_env.wrappers import residual_action
@@ -223,8 +240,8 @@ def _load_policy(spec: str) -> Any:
     if spec.startswith("residual:"):
         parts = spec.split(":")
         base = getattr(controllers, _BASES[parts[1]])(dt=0.05)
-        scale, mode, deadband = _residual_options(parts)
-        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), scale, mode, deadband)
+        scale, mode, deadband, gate = _residual_options(parts)
+        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), scale, mode, deadband, gate)
     if spec.startswith("sb3:"):
         _, algo, path = spec.split(":", 2)
         return _load_sb3(algo, path)
