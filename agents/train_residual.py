@@ -161,6 +161,7 @@ def make_env(
     deadband: float = 0.0,
     heading_reference: str = "body",
     gate: float = 0.0,
+    correction_rate_cost: float = 0.0,
 ) -> Any:
     """Return one env: the registered id, randomised by ``env_kwargs``, a residual on Kinematic3D.
 
@@ -186,6 +187,7 @@ def make_env(
         mode=mode,
         deadband=deadband,
         gate=gate,
+        correction_rate_cost=correction_rate_cost,
     )
 
 
@@ -209,6 +211,7 @@ def main(argv: list[str] | None = None) -> str:
     deadband = float(hp.pop("residual_deadband", 0.0))  # zoe_env.wrappers.dead_zone
     heading_reference = str(hp.pop("heading_reference", "body"))  # axle_heading_reward
     gate = float(hp.pop("residual_gate", 0.0))  # zoe_env.wrappers.TerrainGate's threshold, rad/s
+    rate_cost = float(hp.pop("correction_rate_cost", 0.0))  # ResidualAction's, per unit² of change
     env_kwargs = dict(hp.pop("env_kwargs", {}))
     # env i of n_envs gets env_kwargs updated by variant i mod len(variants) (e.g. straight
     # paths on one terrain, arcs on another); the validation env runs each variant once
@@ -233,6 +236,7 @@ def main(argv: list[str] | None = None) -> str:
                 "residual_deadband": deadband,
                 "heading_reference": heading_reference,
                 "residual_gate": gate,
+                "correction_rate_cost": rate_cost,
                 "normalize_obs": normalize,
                 "env_kwargs": env_kwargs,
                 "env_variants": variants,
@@ -246,7 +250,15 @@ def main(argv: list[str] | None = None) -> str:
 
         def make() -> Any:
             env = make_env(
-                args.env_id, kwargs, scale, correction_cost, mode, deadband, heading_reference, gate
+                args.env_id,
+                kwargs,
+                scale,
+                correction_cost,
+                mode,
+                deadband,
+                heading_reference,
+                gate,
+                rate_cost,
             )
             return Monitor(env, filename=monitor and f"{monitor}/{i}")
 

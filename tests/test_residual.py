@@ -450,3 +450,22 @@ def test_the_leaderboard_residual_gates_as_training_did_on_rough_terrain():
     # shut at the start (its level starts at 0), then open on the rough ground
     assert not opened[0] and sum(opened) > 100
     assert obs.tobytes() != pobs.tobytes()  # the open gate let the correction act
+
+
+def test_correction_rate_cost_charges_the_change_of_the_correction_from_the_last_step():
+    wrapped = ResidualAction(
+        gym.make("ZoeFlat-v0"), Kinematic3D(), scale=0.25, mode="turn", correction_rate_cost=2.0
+    )
+    wrapped.reset(seed=0)
+    turn = np.array([1.0, -1.0, -1.0, 1.0])
+    last = np.zeros(4)
+    for u in (0.5, 0.5, -1.0, 0.0):
+        _, _, _, _, info = wrapped.step(np.array([u], dtype=np.float32))
+        now = 0.25 * u * turn
+        assert info["reward_correction_rate"] == pytest.approx(-2.0 * float(np.sum((now - last) ** 2)))
+        last = now
+    wrapped.reset(seed=0)  # a new episode starts from no correction
+    _, _, _, _, info = wrapped.step(np.array([0.5], dtype=np.float32))
+    assert info["reward_correction_rate"] == pytest.approx(-2.0 * 4 * 0.125**2)
+    with pytest.raises(ValueError, match="correction_rate_cost"):
+        ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), correction_rate_cost=float("nan"))

@@ -168,8 +168,11 @@ class ResidualAction(
     ``correction_cost`` > 0 subtracts ``correction_cost x |scale x agent action|²`` from each reward
     (reported as ``info["reward_correction"]``): the residual then pays for every departure from
     its base, which gives it a reason to stay near zero where the base is already right.
-    ``deadband`` (in [0, 1)) passes each agent action through :func:`dead_zone` first; the cost is
-    on what remains. ``mode="turn"`` takes a one-value action (see ``RESIDUAL_MODES``).
+    ``correction_rate_cost`` > 0 likewise charges the change of the scaled correction from the
+    last step (``info["reward_correction_rate"]``): a correction that flips from one extreme to
+    the other every step turns the rover no more than its mean, and this is its price.
+    ``deadband`` (in [0, 1)) passes each agent action through :func:`dead_zone` first; the costs
+    are on what remains. ``mode="turn"`` takes a one-value action (see ``RESIDUAL_MODES``).
     ``gate`` > 0 (rad/s) puts a :class:`TerrainGate` of that threshold in front of the agent:
     while it is shut the env gets the base action itself, whatever the agent's, and the step
     costs nothing (``info["gate_open"]`` says which, ``info["gate_level"]`` the level).
@@ -186,6 +189,7 @@ class ResidualAction(
         deadband: float = 0.0,
         gate: float = 0.0,
         gate_time_constant: float = 5.0,
+        correction_rate_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
         self.deadband = _check_deadband(deadband)
@@ -195,6 +199,11 @@ class ResidualAction(
         if not (np.isfinite(correction_cost) and correction_cost >= 0):
             raise ValueError(f"correction_cost must be a finite number >= 0, got {correction_cost!r}")
         self.correction_cost = float(correction_cost)
+        if not (np.isfinite(correction_rate_cost) and correction_rate_cost >= 0):
+            raise ValueError(
+                f"correction_rate_cost must be a finite number >= 0, got {correction_rate_cost!r}"
+            )
+        self.correction_rate_cost = float(correction_rate_cost)
         if not hasattr(base_policy, "predict"):
             raise TypeError("base_policy needs a predict(obs, state, episode_start, deterministic) method")
         self.base_policy = base_policy
@@ -212,6 +221,7 @@ class ResidualAction(
         dt = float(getattr(env.unwrapped, "dt", 0.05))
         self.gate = TerrainGate(gate, dt, gate_time_constant) if gate > 0.0 else None
         self._open = self.gate is None
+        self._last_wheels = np.zeros(4)  # the last step's scaled correction on each wheel
 
     def _base_action(self, obs: NDArray[np.float64], start: bool) -> NDArray[np.float32]:
         action, _ = self.base_policy.predict(obs, episode_start=np.array([start]), deterministic=True)
@@ -228,6 +238,7 @@ class ResidualAction(
         """Reset the env and the base policy; return the (augmented) observation."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._base = self._base_action(obs, True)
+        self._last_wheels = np.zeros(4)
         if self.gate is not None:
             self.gate.reset()
             self._open = self.gate.update(obs)
@@ -247,11 +258,17 @@ class ResidualAction(
         combined = residual_action(self._base, applied, self.scale, self.mode)
         obs, reward, terminated, truncated, info = self.env.step(combined)
         info["base_action"] = self._base.copy()
+        # the costs are per wheel, on the scaled correction that reached the env
+        wheels = self.scale * (applied * _TURN if self.mode == "turn" else applied).astype(np.float64)
         if self.correction_cost > 0.0:
-            wheels = applied * _TURN if self.mode == "turn" else applied  # the cost is per wheel
-            cost = -self.correction_cost * float(np.sum((self.scale * wheels.astype(np.float64)) ** 2))
+            cost = -self.correction_cost * float(np.sum(wheels**2))
             info["reward_correction"] = cost
             reward = float(reward) + cost
+        if self.correction_rate_cost > 0.0:
+            rate_cost = -self.correction_rate_cost * float(np.sum((wheels - self._last_wheels) ** 2))
+            info["reward_correction_rate"] = rate_cost
+            reward = float(reward) + rate_cost
+        self._last_wheels = wheels
         if self.gate is not None:
             info["gate_open"] = self._open
             self._open = self.gate.update(obs)
