@@ -5,10 +5,22 @@ ZoeRough-v0:
   n_envs: 6
   # each wheel's rate x (1 + 0.25 x agent): the residual's authority follows the speed (an
   # additive 0.1 is as large as the whole command at the ramp's 0.15 m/s; it cost 5 deg there)
-  residual_mode: mul
+  # one value, a pure turn (zoe_env.wrappers.TURN_PATTERN) of each wheel's rate x (1 +- 0.25 u):
+  # the authority follows the speed (an additive 0.1 is as large as the whole command at the
+  # ramp's 0.15 m/s; it cost 5 deg there), and a heading correction needs nothing but a turn
+  residual_mode: turn
   residual_scale: 0.25
-  # a price on departing from the base, per unit² of (scale x agent action), per step
-  correction_cost: 5.0
+  # zoe_env.wrappers.TerrainGate: the residual acts only while the terrain tilts the rover by
+  # more than 0.07 rad/s (5 s average); the paper's ramps peak at 0.052, its rough terrain at
+  # 0.5 m/s stays above 0.079 (measured here, tuning seeds)
+  residual_gate: 0.07
+  # a price on departing from the base, per unit² of (scale x correction) on each wheel, per step
+  correction_cost: 1.0
+  # and on its change from the last step, per unit² per wheel: a correction flipping between its
+  # extremes every step costs 0.5 a step (1 deg of heading error costs 0.35), one following the
+  # heading error a few hundredths a step nothing measurable (attempt 9, without it, flipped its
+  # turn from step to step; attempt 10, at 2.0, held a biased turn)
+  correction_rate_cost: 0.5
   # observations span rad, m and rad/s (a 0.03 rad heading error beside 5 rad/s wheel rates)
   normalize_obs: true
   policy: MlpPolicy
@@ -30,10 +42,12 @@ ZoeRough-v0:
     # the leaderboard scores the final heading alone: weigh heading next to progress
     # (0.03 rad x 20 ~ 0.025 m/step x 10 x 2) and drop cross-track, which a residual would
     # otherwise buy back by heading toward the path to the very end
-    reward_weights: {heading: 20.0, cross_track: 0.0}
-    # every speed of the suite (0.15 ramp, 0.3 step, 0.5 rough, 1.0 fast): a command that never
-    # varies in training would normalise to +-10 at evaluation
-    speed_range: [0.15, 1.0]
+    # a turn residual changes neither progress nor the base's own action rate: their terms are
+    # only noise in its return (attempts 9-10 kept progress 10 and learned no heading feedback)
+    reward_weights: {progress: 0.0, heading: 20.0, cross_track: 0.0, action_rate: 0.0}
+    # the suite's rough-terrain speeds (0.5, 1.0; a command that never varies in training would
+    # normalise to +-10 at evaluation); below 0.4 m/s the gate is mostly shut
+    speed_range: [0.4, 1.0]
   env_variants:  # env i of n_envs: env_kwargs updated by variant i
     - {}  # the paper's rough terrain, straight paths, randomised
     - {terrain: rough_arc, curvature_range: [-0.1, 0.1], episode_length: 15.0}  # arcs, R >= 10 m
@@ -41,6 +55,4 @@ ZoeRough-v0:
     - {sensor_noise: 0.0, latency_steps: 0, dh_robot_source: truth}
     - {terrain: rough_arc, curvature_range: [-0.1, 0.1], episode_length: 15.0, sensor_noise: 0.0,
        latency_steps: 0, dh_robot_source: truth}
-    # discrete obstacles unlike the suite's (its step is 0.15 m, its side slope 10 deg)
-    - {terrain: step_high, episode_length: 9.0, sensor_noise: 0.0, latency_steps: 0, dh_robot_source: truth}
-    - {terrain: cross_slope_steep, episode_length: 14.0}
+    # (no discrete obstacles: over them the gate is shut, and the env the base action's)

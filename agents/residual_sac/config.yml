@@ -1,5 +1,6 @@
 algo: sac
-correction_cost: 5.0
+correction_cost: 1.0
+correction_rate_cost: 0.5
 env_id: ZoeRough-v0
 env_kwargs:
   dh_robot_source: roll
@@ -11,11 +12,13 @@ env_kwargs:
   - 0.9
   - 1.1
   reward_weights:
+    action_rate: 0.0
     cross_track: 0.0
     heading: 20.0
+    progress: 0.0
   sensor_noise: 1.0
   speed_range:
-  - 0.15
+  - 0.4
   - 1.0
 env_variants:
 - {}
@@ -35,13 +38,7 @@ env_variants:
   latency_steps: 0
   sensor_noise: 0.0
   terrain: rough_arc
-- dh_robot_source: truth
-  episode_length: 9.0
-  latency_steps: 0
-  sensor_noise: 0.0
-  terrain: step_high
-- episode_length: 14.0
-  terrain: cross_slope_steep
+heading_reference: body
 hyperparams:
   batch_size: 256
   buffer_size: 150000
@@ -58,7 +55,9 @@ hyperparams:
   train_freq: 1
 n_envs: 6
 normalize_obs: true
-residual_mode: mul
+residual_deadband: 0.0
+residual_gate: 0.07
+residual_mode: turn
 residual_scale: 0.25
 seed: 0
 timesteps: 100000
