@@ -96,19 +96,24 @@ def test_training_smoke_produces_a_loadable_model(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     model_path = tmp_path / "smoke" / "model.zip"
     assert model_path.exists() and list((tmp_path / "smoke" / "checkpoints").glob("*.zip"))
+    import yaml
     from stable_baselines3 import SAC
 
+    from zoe_env.wrappers import action_size
+
+    config = yaml.safe_load((tmp_path / "smoke" / "config.yml").read_text())
     model = SAC.load(model_path, device="cpu")
     assert model.observation_space.shape == (interface.OBS_SIZE + 4,)
     action, _ = model.predict(np.zeros(interface.OBS_SIZE + 4), deterministic=True)
-    assert action.shape == (4,) and np.all(np.abs(action) <= 1)
+    assert action.shape == (action_size(config["residual_mode"]),) and np.all(np.abs(action) <= 1)
     # trained on normalised observations: the statistics lie beside the final and the best model,
     # and the leaderboard's loader applies them
     for folder in (tmp_path / "smoke", tmp_path / "smoke" / "best"):
         assert (folder / "vecnormalize.pkl").is_file()
     from zoe_env.leaderboard.submission import NormalizedModel, _load_policy
 
-    policy = _load_policy(f"residual:kinematic3d:SAC:{model_path}:0.1")
+    options = f"{config['residual_scale']}:{config['residual_mode']}:0.0:{config['residual_gate']}"
+    policy = _load_policy(f"residual:kinematic3d:SAC:{model_path}:{options}")
     assert isinstance(policy.model, NormalizedModel)
     obs, _ = gym.make("ZoeRough-v0").reset(seed=0)
     act, _ = policy.predict(obs, episode_start=np.array([True]))
@@ -373,6 +378,9 @@ def test_turn_mode_is_one_value_on_the_turn_pattern_and_turns_zoe_clockwise():
     assert residual_action(base, np.zeros(1), 0.2, "turn").tobytes() == base.tobytes()
     with pytest.raises(ValueError, match="one value"):
         residual_action(base, np.ones(4), 0.2, "turn")
+    for mode in ("add", "mul"):  # a turn model scored in another mode: an error, not a broadcast
+        with pytest.raises(ValueError, match="of four values"):
+            residual_action(base, np.ones(1), 0.2, mode)
     wrapped = ResidualAction(
         gym.make("ZoeFlat-v0"), Kinematic3D(), scale=0.25, mode="turn", correction_cost=2.0
     )

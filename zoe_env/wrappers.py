@@ -91,6 +91,8 @@ def residual_action(
         if c.shape[-1:] != (1,):
             raise ValueError(f"a 'turn' correction has one value, got shape {c.shape}")
         c = c * _TURN
+    elif c.shape[-1:] != (4,):
+        raise ValueError(f"mode {mode!r} takes a correction of four values, FL FR RL RR, got shape {c.shape}")
     scaled = np.float32(scale) * c
     combined = b + scaled if mode == "add" else b * (np.float32(1.0) + scaled)  # "turn" is "mul"
     out: NDArray[np.float32] = np.clip(combined, -1.0, 1.0).astype(np.float32)
