@@ -3,8 +3,6 @@
 ZoeRough-v0:
   n_timesteps: 100000
   n_envs: 6
-  # each wheel's rate x (1 + 0.25 x agent): the residual's authority follows the speed (an
-  # additive 0.1 is as large as the whole command at the ramp's 0.15 m/s; it cost 5 deg there)
   # one value, a pure turn (zoe_env.wrappers.TURN_PATTERN) of each wheel's rate x (1 +- 0.25 u):
   # the authority follows the speed (an additive 0.1 is as large as the whole command at the
   # ramp's 0.15 m/s; it cost 5 deg there), and a heading correction needs nothing but a turn
@@ -39,11 +37,10 @@ ZoeRough-v0:
     friction_range: [0.7, 1.3]
     mass_range: [0.9, 1.1]
     dh_robot_source: roll
-    # the leaderboard scores the final heading alone: weigh heading next to progress
-    # (0.03 rad x 20 ~ 0.025 m/step x 10 x 2) and drop cross-track, which a residual would
-    # otherwise buy back by heading toward the path to the very end
-    # a turn residual changes neither progress nor the base's own action rate: their terms are
-    # only noise in its return (attempts 9-10 kept progress 10 and learned no heading feedback)
+    # the leaderboard scores the final heading alone; cross-track is dropped (a residual would
+    # otherwise buy it back by heading toward the path to the very end), and a turn changes
+    # neither progress nor the base's own action rate: their terms are only noise in its return
+    # (attempts 9-10 kept progress 10 and learned no heading feedback)
     reward_weights: {progress: 0.0, heading: 20.0, cross_track: 0.0, action_rate: 0.0}
     # the suite's rough-terrain speeds (0.5, 1.0; a command that never varies in training would
     # normalise to +-10 at evaluation); below 0.4 m/s the gate is mostly shut
