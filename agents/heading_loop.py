@@ -40,7 +40,7 @@ class HeadingLoop:
     ) -> tuple[Any, None]:
         """Return the base action, turned by the heading loop while the gate is open."""
         base, _ = self.base.predict(obs, episode_start=episode_start)
-        if episode_start is None or np.any(episode_start):
+        if episode_start is not None and np.any(episode_start):  # None: it goes on
             self.gate.reset()
         if not self.gate.update(obs):
             return np.asarray(base, dtype=np.float32), None

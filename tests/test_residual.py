@@ -448,7 +448,8 @@ def test_the_leaderboard_residual_gates_as_training_did_on_rough_terrain():
     opened = []
     for k in range(300):
         start = np.array([k == 0])
-        action, _ = policy.predict(obs, episode_start=start)
+        # after the first step, no flag: the episode goes on (as the controllers read None)
+        action, _ = policy.predict(obs, episode_start=start if k == 0 else None)
         obs, *_ = env.step(action)
         wobs, *_, info = wrapped.step(u)
         assert obs.tobytes() == wobs[:-4].tobytes()

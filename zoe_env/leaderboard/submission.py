@@ -186,7 +186,7 @@ class ResidualPolicy:
     ) -> Any:
         base, _ = self.base.predict(obs, episode_start=episode_start)
         if self.gate is not None:
-            if episode_start is None or np.any(episode_start):
+            if episode_start is not None and np.any(episode_start):  # None: it goes on
                 self.gate.reset()
             if not self.gate.update(obs):
                 return np.asarray(base, dtype=np.float32), None  # shut: the base action itself
