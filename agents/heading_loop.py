@@ -40,9 +40,7 @@ class HeadingLoop:
     ) -> tuple[Any, None]:
         """Return the base action, turned by the heading loop while the gate is open."""
         base, _ = self.base.predict(obs, episode_start=episode_start)
-        if episode_start is not None and np.any(episode_start):  # None: it goes on
-            self.gate.reset()
-        if not self.gate.update(obs):
+        if not self.gate.observe(obs, episode_start):
             return np.asarray(base, dtype=np.float32), None
         heading = float(np.asarray(obs, dtype=np.float64).reshape(-1)[_HEADING])
         u = np.array([np.clip(GAIN * heading, -1.0, 1.0)], dtype=np.float32)

@@ -356,6 +356,9 @@ def test_terrain_gate_averages_the_tilt_rate_and_opens_at_its_threshold():
     gate.reset()  # twice that rate: the level passes 0.07 after 5 s x ln(0.12 / 0.05) = 4.4 s
     opened_at = next(k for k in range(400) if gate.update(_obs_with(0.004 * (k % 2), 0.002 * (k % 2))))
     assert opened_at == int(np.ceil(np.log(0.05 / 0.12) / np.log(1 - alpha)))  # the 88th rate
+    level = gate.level  # observe(): no flag goes on with the episode, a true flag starts anew
+    assert gate.observe(_obs_with(0.004, 0.002), None) and gate.level != level
+    assert not gate.observe(_obs_with(0.0, 0.0), np.array([True])) and gate.level == 0.0
     assert TerrainGate(0.0, dt=0.05).update(_obs_with(0.0, 0.0))  # threshold 0: always open
     for kwargs, match in (
         ({"threshold": -0.1}, "threshold"),

@@ -41,6 +41,17 @@ def action_size(mode: str) -> int:
     return 1 if _check_mode(mode) == "turn" else 4
 
 
+def _wheel_correction(c: NDArray[np.float32], mode: str) -> NDArray[np.float32]:
+    """Return a correction on the four wheels: a "turn" value spread on ``TURN_PATTERN``, else as is."""
+    if mode == "turn":
+        if c.shape[-1:] != (1,):
+            raise ValueError(f"a 'turn' correction has one value, got shape {c.shape}")
+        return c * _TURN
+    if c.shape[-1:] != (4,):
+        raise ValueError(f"mode {mode!r} takes a correction of four values, FL FR RL RR, got shape {c.shape}")
+    return c
+
+
 def _check_mode(mode: str) -> str:
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"mode must be one of {RESIDUAL_MODES}, got {mode!r}")
@@ -87,13 +98,7 @@ def residual_action(
     c = dead_zone(correction, _check_deadband(deadband))
     if not np.any(c != 0.0):
         return b
-    if mode == "turn":
-        if c.shape[-1:] != (1,):
-            raise ValueError(f"a 'turn' correction has one value, got shape {c.shape}")
-        c = c * _TURN
-    elif c.shape[-1:] != (4,):
-        raise ValueError(f"mode {mode!r} takes a correction of four values, FL FR RL RR, got shape {c.shape}")
-    scaled = np.float32(scale) * c
+    scaled = np.float32(scale) * _wheel_correction(c, mode)
     combined = b + scaled if mode == "add" else b * (np.float32(1.0) + scaled)  # "turn" is "mul"
     out: NDArray[np.float32] = np.clip(combined, -1.0, 1.0).astype(np.float32)
     return out
@@ -142,6 +147,15 @@ class TerrainGate:
         """Shut the gate and forget the last observation (the start of an episode)."""
         self.level = 0.0
         self._last: tuple[float, float] | None = None
+
+    def observe(self, obs: Any, episode_start: Any = None) -> bool:
+        """:meth:`update` for a ``predict(obs, episode_start=...)`` caller: a true flag resets first.
+
+        ``None`` means the episode goes on, as :mod:`zoe_env.controllers` read it.
+        """
+        if episode_start is not None and np.any(episode_start):
+            self.reset()
+        return self.update(obs)
 
     def update(self, obs: Any) -> bool:
         """Take the env's next observation, (OBS_SIZE,) or (1, OBS_SIZE); return whether the gate is open."""
@@ -260,17 +274,18 @@ class ResidualAction(
         combined = residual_action(self._base, applied, self.scale, self.mode)
         obs, reward, terminated, truncated, info = self.env.step(combined)
         info["base_action"] = self._base.copy()
-        # the costs are per wheel, on the scaled correction that reached the env
-        wheels = self.scale * (applied * _TURN if self.mode == "turn" else applied).astype(np.float64)
-        if self.correction_cost > 0.0:
-            cost = -self.correction_cost * float(np.sum(wheels**2))
-            info["reward_correction"] = cost
-            reward = float(reward) + cost
-        if self.correction_rate_cost > 0.0:
-            rate_cost = -self.correction_rate_cost * float(np.sum((wheels - self._last_wheels) ** 2))
-            info["reward_correction_rate"] = rate_cost
-            reward = float(reward) + rate_cost
-        self._last_wheels = wheels
+        if self.correction_cost > 0.0 or self.correction_rate_cost > 0.0:
+            # the costs are per wheel, on the scaled correction that reached the env
+            wheels = self.scale * _wheel_correction(applied, self.mode).astype(np.float64)
+            if self.correction_cost > 0.0:
+                cost = -self.correction_cost * float(np.sum(wheels**2))
+                info["reward_correction"] = cost
+                reward = float(reward) + cost
+            if self.correction_rate_cost > 0.0:
+                rate_cost = -self.correction_rate_cost * float(np.sum((wheels - self._last_wheels) ** 2))
+                info["reward_correction_rate"] = rate_cost
+                reward = float(reward) + rate_cost
+            self._last_wheels = wheels
         if self.gate is not None:
             info["gate_open"] = self._open
             self._open = self.gate.update(obs)

@@ -185,11 +185,8 @@ class ResidualPolicy:
         self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> Any:
         base, _ = self.base.predict(obs, episode_start=episode_start)
-        if self.gate is not None:
-            if episode_start is not None and np.any(episode_start):  # None: it goes on
-                self.gate.reset()
-            if not self.gate.update(obs):
-                return np.asarray(base, dtype=np.float32), None  # shut: the base action itself
+        if self.gate is not None and not self.gate.observe(obs, episode_start):
+            return np.asarray(base, dtype=np.float32), None  # shut: the base action itself
         agent_obs = np.concatenate([obs, base], axis=-1) if self.append_base else obs
         correction, _ = self.model.predict(agent_obs, deterministic=True)
         from zoe_env.wrappers import residual_action
