@@ -55,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mode", default="add", help="the run's residual_mode (add, mul or turn)")
     p.add_argument("--deadband", type=float, default=0.0, help="the run's residual_deadband")
     p.add_argument("--gate", type=float, default=0.0, help="the run's residual_gate (rad/s)")
+    p.add_argument(
+        "--gate-release", type=float, default=None, help="the run's residual_gate_release (default: --gate)"
+    )
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS))
     p.add_argument("--seeds", default="100000-100019", help="tuning-range seeds, A-B")
     p.add_argument(
@@ -94,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             spec = (
                 f"residual:kinematic3d:{args.algo}:{folder / 'model.zip'}:{args.scale}:{args.mode}"
                 f":{args.deadband}:{args.gate}"
+                + ("" if args.gate_release is None else f":{args.gate_release}")
             )
             sub = parse_submission(spec)
             evaluate([sub], suite, store, args.scenarios, dict.fromkeys(args.scenarios, seeds), args.workers)

@@ -162,6 +162,7 @@ def make_env(
     heading_reference: str = "body",
     gate: float = 0.0,
     correction_rate_cost: float = 0.0,
+    gate_release: float | None = None,
 ) -> Any:
     """Return one env: the registered id, randomised by ``env_kwargs``, a residual on Kinematic3D.
 
@@ -188,6 +189,7 @@ def make_env(
         deadband=deadband,
         gate=gate,
         correction_rate_cost=correction_rate_cost,
+        gate_release=gate_release,
     )
 
 
@@ -211,6 +213,8 @@ def main(argv: list[str] | None = None) -> str:
     deadband = float(hp.pop("residual_deadband", 0.0))  # zoe_env.wrappers.dead_zone
     heading_reference = str(hp.pop("heading_reference", "body"))  # axle_heading_reward
     gate = float(hp.pop("residual_gate", 0.0))  # zoe_env.wrappers.TerrainGate's threshold, rad/s
+    release = hp.pop("residual_gate_release", None)  # and its release (None: the threshold)
+    release = None if release is None else float(release)
     rate_cost = float(hp.pop("correction_rate_cost", 0.0))  # ResidualAction's, per unit² of change
     env_kwargs = dict(hp.pop("env_kwargs", {}))
     # env i of n_envs gets env_kwargs updated by variant i mod len(variants) (e.g. straight
@@ -236,6 +240,7 @@ def main(argv: list[str] | None = None) -> str:
                 "residual_deadband": deadband,
                 "heading_reference": heading_reference,
                 "residual_gate": gate,
+                "residual_gate_release": release,
                 "correction_rate_cost": rate_cost,
                 "normalize_obs": normalize,
                 "env_kwargs": env_kwargs,
@@ -259,6 +264,7 @@ def main(argv: list[str] | None = None) -> str:
                 heading_reference,
                 gate,
                 rate_cost,
+                release,
             )
             return Monitor(env, filename=monitor and f"{monitor}/{i}")
 

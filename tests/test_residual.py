@@ -270,8 +270,12 @@ def test_residual_specs_name_a_bad_scale_mode_deadband_or_gate(tmp_path):
     for bad in ("open", "-0.07", "nan"):
         with pytest.raises(ValueError, match="GATE"):
             parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:turn:0.0:{bad}")
-    with pytest.raises(ValueError, match="GATE"):  # the usage names the field
-        parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul:0.2:0.07:extra")
+    parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:turn:0.0:0.07:0.035")
+    for bad in ("low", "-0.01", "0.08", "inf"):  # a release above the gate's threshold is no release
+        with pytest.raises(ValueError, match="RELEASE"):
+            parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:turn:0.0:0.07:{bad}")
+    with pytest.raises(ValueError, match="RELEASE"):  # the usage names the field
+        parse_submission(f"residual:kinematic3d:SAC:{model}:0.25:mul:0.2:0.07:0.03:extra")
 
 
 def test_the_shipped_agent_loads_and_acts_on_the_current_observation_layout():
@@ -372,6 +376,43 @@ def test_terrain_gate_averages_the_tilt_rate_and_opens_at_its_threshold():
         gate.update(np.zeros(5))
 
 
+def _rocking(rate: float, k: int) -> np.ndarray:
+    """The k-th observation of an axle rocking at ``rate`` rad/s (dt 0.05 s), the pitch still."""
+    return _obs_with(rate * 0.05 * (k % 2), 0.0)
+
+
+def test_a_gate_with_a_release_stays_open_until_the_level_falls_below_it():
+    from zoe_env.wrappers import TerrainGate
+
+    schmitt = TerrainGate(0.07, dt=0.05, release=0.035)
+    plain = TerrainGate(0.07, dt=0.05)  # release = threshold: no hysteresis
+    assert plain.release == 0.07
+    k = 0
+    for k in range(400):  # 0.12 rad/s: both open once the level reaches 0.07
+        both = schmitt.update(_rocking(0.12, k)), plain.update(_rocking(0.12, k))
+    assert both == (True, True) and schmitt.level == plain.level > 0.07
+    states = []
+    for j in range(k + 1, k + 1200):  # 0.05 rad/s, between the release and the threshold
+        states.append((schmitt.update(_rocking(0.05, j)), plain.update(_rocking(0.05, j))))
+    assert 0.035 < schmitt.level < 0.07
+    assert all(s for s, _ in states)  # the release holds it open
+    assert not states[-1][1] and any(p for _, p in states)  # the plain gate shut on the way down
+    k = j
+    for j in range(k + 1, k + 400):  # still ground: the level falls below the release, shut
+        opened = schmitt.update(_rocking(0.0, j))
+    assert not opened and schmitt.level < 0.035
+    k = j
+    for j in range(k + 1, k + 1200):  # back at 0.05: under the threshold, it stays shut
+        assert not schmitt.update(_rocking(0.05, j))
+    schmitt.reset()
+    assert not schmitt.open and schmitt.level == 0.0
+    for bad in (0.08, -0.01, float("nan")):
+        with pytest.raises(ValueError, match="release"):
+            TerrainGate(0.07, dt=0.05, release=bad)
+    with pytest.raises(ValueError, match="release"):
+        ResidualAction(gym.make("ZoeFlat-v0"), Kinematic3D(), mode="turn", gate=0.07, gate_release=0.1)
+
+
 def test_turn_mode_is_one_value_on_the_turn_pattern_and_turns_zoe_clockwise():
     from zoe_env.wrappers import TURN_PATTERN, residual_action
 
@@ -435,14 +476,18 @@ class _ConstantModel:
         return self.value.copy(), None
 
 
-def test_the_leaderboard_residual_gates_as_training_did_on_rough_terrain():
+@pytest.mark.parametrize("release", [None, 0.035])
+def test_the_leaderboard_residual_gates_as_training_did_on_rough_terrain(release):
     """ResidualPolicy (the leaderboard's) and ResidualAction (training's) drive the same trajectory."""
     from zoe_env.leaderboard.submission import ResidualPolicy
 
     u = np.array([0.8], dtype=np.float32)
-    policy = ResidualPolicy(Kinematic3D(), _ConstantModel(u, interface.OBS_SIZE + 4), 0.25, "turn", gate=0.07)
+    model = _ConstantModel(u, interface.OBS_SIZE + 4)
+    policy = ResidualPolicy(Kinematic3D(), model, 0.25, "turn", gate=0.07, release=release)
     env = gym.make("ZoeRough-v0")
-    wrapped = ResidualAction(gym.make("ZoeRough-v0"), Kinematic3D(), scale=0.25, mode="turn", gate=0.07)
+    wrapped = ResidualAction(
+        gym.make("ZoeRough-v0"), Kinematic3D(), scale=0.25, mode="turn", gate=0.07, gate_release=release
+    )
     plain = gym.make("ZoeRough-v0")
     base = Kinematic3D()
     obs, _ = env.reset(seed=5)

@@ -104,12 +104,22 @@ def residual_action(
     return out
 
 
-def _check_gate(threshold: float, time_constant: float) -> tuple[float, float]:
+def _check_gate(
+    threshold: float, time_constant: float, release: float | None = None
+) -> tuple[float, float, float]:
+    """Return (threshold, time constant, release) of a gate; ``release`` None is the threshold."""
     if not (np.isfinite(threshold) and threshold >= 0.0):
         raise ValueError(f"the gate's threshold must be a finite number >= 0 (rad/s), got {threshold!r}")
     if not (np.isfinite(time_constant) and time_constant > 0.0):
         raise ValueError(f"the gate's time constant must be a finite number > 0 (s), got {time_constant!r}")
-    return float(threshold), float(time_constant)
+    if release is None:
+        release = threshold
+    if not (np.isfinite(release) and 0.0 <= release <= threshold):
+        raise ValueError(
+            f"the gate's release must be a finite number in [0, threshold = {threshold!r}] (rad/s), "
+            f"got {release!r}"
+        )
+    return float(threshold), float(time_constant), float(release)
 
 
 class TerrainGate:
@@ -117,9 +127,11 @@ class TerrainGate:
 
     The gate's level is an exponential moving average (time constant ``time_constant`` s) of how
     fast the terrain tilts the rover, ``|Δφ| + |Δβ|`` per second: the front axle's roll and the
-    body's pitch from one observation to the next, both on the rover's own sensors. The gate is
-    open while the level is at least ``threshold`` (rad/s); a threshold of 0 keeps it open. It
-    starts shut at every episode (level 0) and reads nothing but the observations it is given.
+    body's pitch from one observation to the next, both on the rover's own sensors. The gate
+    opens when the level reaches ``threshold`` (rad/s) and, once open, shuts again only when the
+    level falls below ``release`` (a Schmitt trigger; ``release`` defaults to ``threshold``, no
+    hysteresis). A threshold of 0 keeps it open. It starts shut at every episode (level 0) and
+    reads nothing but the observations it is given.
 
     Why: the paper's 3-D controller cancels by itself the yaw transients of a single obstacle on
     flat ground (its ramps end within 0.014 deg of the path), and a heading correction reacting
@@ -129,10 +141,18 @@ class TerrainGate:
     step and 0.020 on the 10 deg side slope; on the paper's rough terrain at 0.5 m/s, after its
     first 10 s, 90 % of the steps lie above 0.079-0.128 rad/s (3 seeds each, nominal and
     randomised; 0.148 on the rougher preset, 0.228 at 1 m/s).
+
+    Why a release below the threshold: the level of rough ground dips below 0.07 rad/s for a
+    few seconds here and there, and a gate that shuts there hands the last metres back to the
+    base. A hand heading loop (``agents/heading_loop.py``, gain 20) behind a gate of 0.07 ends
+    the nominal rough scenario 0.142 deg off (tuning seeds 100000-100019), 0.087 with a release
+    of 0.035, as with no gate at all; the ramps, step and side slope never open it.
     """
 
-    def __init__(self, threshold: float, dt: float, time_constant: float = 5.0) -> None:
-        self.threshold, self.time_constant = _check_gate(threshold, time_constant)
+    def __init__(
+        self, threshold: float, dt: float, time_constant: float = 5.0, release: float | None = None
+    ) -> None:
+        self.threshold, self.time_constant, self.release = _check_gate(threshold, time_constant, release)
         if not (np.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
         self.dt = float(dt)
@@ -146,6 +166,7 @@ class TerrainGate:
     def reset(self) -> None:
         """Shut the gate and forget the last observation (the start of an episode)."""
         self.level = 0.0
+        self.open = self.threshold == 0.0
         self._last: tuple[float, float] | None = None
 
     def observe(self, obs: Any, episode_start: Any = None) -> bool:
@@ -168,7 +189,9 @@ class TerrainGate:
             rate = (abs(now[0] - self._last[0]) + abs(now[1] - self._last[1])) / self.dt
             self.level += (self.dt / self.time_constant) * (rate - self.level)
         self._last = now
-        return self.threshold == 0.0 or self.level >= self.threshold
+        bar = self.release if self.open else self.threshold
+        self.open = self.threshold == 0.0 or self.level >= bar
+        return self.open
 
 
 class ResidualAction(
@@ -191,7 +214,8 @@ class ResidualAction(
     are on what remains. ``mode="turn"`` takes a one-value action (see ``RESIDUAL_MODES``).
     ``gate`` > 0 (rad/s) puts a :class:`TerrainGate` of that threshold in front of the agent:
     while it is shut the env gets the base action itself, whatever the agent's, and the step
-    costs nothing (``info["gate_open"]`` says which, ``info["gate_level"]`` the level).
+    costs nothing (``info["gate_open"]`` says which, ``info["gate_level"]`` the level);
+    ``gate_release`` (default: ``gate``) is the level below which an open gate shuts again.
     """
 
     def __init__(
@@ -206,6 +230,7 @@ class ResidualAction(
         gate: float = 0.0,
         gate_time_constant: float = 5.0,
         correction_rate_cost: float = 0.0,
+        gate_release: float | None = None,
     ) -> None:
         super().__init__(env)
         self.deadband = _check_deadband(deadband)
@@ -233,9 +258,9 @@ class ResidualAction(
             self.observation_space = gym.spaces.Box(low, high, dtype=np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(action_size(self.mode),), dtype=np.float32)
         self._base = np.zeros(4, dtype=np.float32)
-        _check_gate(gate, gate_time_constant)
+        _check_gate(gate, gate_time_constant, gate_release)
         dt = float(getattr(env.unwrapped, "dt", 0.05))
-        self.gate = TerrainGate(gate, dt, gate_time_constant) if gate > 0.0 else None
+        self.gate = TerrainGate(gate, dt, gate_time_constant, gate_release) if gate > 0.0 else None
         self._open = self.gate is None
         self._last_wheels = np.zeros(4)  # the last step's scaled correction on each wheel
 

@@ -7,11 +7,12 @@ A submission is one of:
   stable-baselines3's ``predict(obs, state, episode_start, deterministic)``;
 * a stable-baselines3 model: ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:agents/ppo.zip``);
 * a residual model on top of a named base controller:
-  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE[:MODE[:DEADBAND[:GATE]]]]`` (scale of
-  the correction, default 0.1; MODE ``add`` (default), ``mul`` or ``turn``, as in
+  ``residual:kinematic3d:SAC:path/to/model.zip[:SCALE[:MODE[:DEADBAND[:GATE[:RELEASE]]]]]``
+  (scale of the correction, default 0.1; MODE ``add`` (default), ``mul`` or ``turn``, as in
   :data:`zoe_env.wrappers.RESIDUAL_MODES`; DEADBAND in [0, 1), default 0, as in
   :func:`zoe_env.wrappers.dead_zone`; GATE the threshold in rad/s of a
-  :class:`zoe_env.wrappers.TerrainGate`, default 0: no gate).
+  :class:`zoe_env.wrappers.TerrainGate`, default 0: no gate; RELEASE its release in
+  [0, GATE], default GATE).
 
 A model trained on normalised observations (SB3's ``VecNormalize``) carries its statistics in
 a ``vecnormalize.pkl`` beside the ``.zip``; it is loaded with the model and part of its hash.
@@ -92,15 +93,16 @@ def parse_submission(spec: str) -> Submission:
     base = package_hash()
     if spec.startswith("residual:"):
         parts = spec.split(":")
-        if len(parts) not in (4, 5, 6, 7, 8) or parts[1] not in _BASES:
+        if len(parts) not in (4, 5, 6, 7, 8, 9) or parts[1] not in _BASES:
             raise ValueError(
-                "a residual submission is residual:BASE:ALGO:PATH.zip[:SCALE[:MODE[:DEADBAND[:GATE]]]] "
+                "a residual submission is "
+                "residual:BASE:ALGO:PATH.zip[:SCALE[:MODE[:DEADBAND[:GATE[:RELEASE]]]]] "
                 f"with BASE in {sorted(_BASES)}, got {spec!r}"
             )
         path = Path(parts[3])
         if not path.is_file():
             raise ValueError(f"SB3 model file not found: {path}")
-        _residual_options(parts)  # scale, mode, deadband and gate must parse
+        _residual_options(parts)  # scale, mode, deadband, gate and release must parse
         digest = hashlib.sha256(_model_bytes(path) + spec.encode() + base.encode()).hexdigest()
         return Submission(f"residual_{parts[1]}:{path.stem}", spec, digest[:16])
     if spec.startswith("sb3:"):
@@ -129,8 +131,11 @@ _BASES = {"kinematic2d": "Kinematic2D", "kinematic3d": "Kinematic3D"}
 NORMALIZATION_FILE = "vecnormalize.pkl"  # agents/train_residual.py saves it beside each model
 
 
-def _residual_options(parts: list[str]) -> tuple[float, str, float, float]:
-    """Return (scale, mode, deadband, gate) of a split residual spec; raise ValueError naming a bad one."""
+def _residual_options(parts: list[str]) -> tuple[float, str, float, float, float | None]:
+    """Return (scale, mode, deadband, gate, release) of a split residual spec.
+
+    Raise ValueError naming a bad field.
+    """
     from zoe_env.wrappers import RESIDUAL_MODES
 
     try:
@@ -149,12 +154,22 @@ def _residual_options(parts: list[str]) -> tuple[float, str, float, float]:
     if not (np.isfinite(deadband) and 0.0 <= deadband < 1.0):
         raise ValueError(f"a residual submission's DEADBAND must be a number in [0, 1), got {parts[6]!r}")
     try:
-        gate = float(parts[7]) if len(parts) == 8 else 0.0
+        gate = float(parts[7]) if len(parts) >= 8 else 0.0
     except ValueError:
         raise ValueError(f"a residual submission's GATE must be a number (rad/s), got {parts[7]!r}") from None
     if not (np.isfinite(gate) and gate >= 0.0):
         raise ValueError(f"a residual submission's GATE must be a finite number >= 0, got {parts[7]!r}")
-    return scale, mode, deadband, gate
+    try:
+        release = float(parts[8]) if len(parts) == 9 else None
+    except ValueError:
+        raise ValueError(
+            f"a residual submission's RELEASE must be a number (rad/s), got {parts[8]!r}"
+        ) from None
+    if release is not None and not (np.isfinite(release) and 0.0 <= release <= gate):
+        raise ValueError(
+            f"a residual submission's RELEASE must be a finite number in [0, GATE = {gate}], got {parts[8]!r}"
+        )
+    return scale, mode, deadband, gate, release
 
 
 def _model_bytes(path: Path) -> bytes:
@@ -168,18 +183,26 @@ class ResidualPolicy:
 
     When the model was trained on observations with the base action appended (its observation
     space is 4 wider), the base action is appended here too. ``gate`` > 0 puts a
-    :class:`zoe_env.wrappers.TerrainGate` in front of the correction, as in training.
+    :class:`zoe_env.wrappers.TerrainGate` in front of the correction (with ``release``), as in
+    training.
     """
 
     def __init__(
-        self, base: Any, model: Any, scale: float, mode: str = "add", deadband: float = 0.0, gate: float = 0.0
+        self,
+        base: Any,
+        model: Any,
+        scale: float,
+        mode: str = "add",
+        deadband: float = 0.0,
+        gate: float = 0.0,
+        release: float | None = None,
     ) -> None:
         self.base, self.model, self.scale, self.mode, self.deadband = base, model, scale, mode, deadband
         from zoe_env import interface
         from zoe_env.wrappers import TerrainGate
 
         self.append_base = model.observation_space.shape[0] == interface.OBS_SIZE + 4
-        self.gate = TerrainGate(gate, base.dt) if gate > 0.0 else None
+        self.gate = TerrainGate(gate, base.dt, release=release) if gate > 0.0 else None
 
     def predict(
         self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
@@ -237,8 +260,7 @@ def _load_policy(spec: str) -> Any:
     if spec.startswith("residual:"):
         parts = spec.split(":")
         base = getattr(controllers, _BASES[parts[1]])(dt=0.05)
-        scale, mode, deadband, gate = _residual_options(parts)
-        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), scale, mode, deadband, gate)
+        return ResidualPolicy(base, _load_sb3(parts[2], parts[3]), *_residual_options(parts))
     if spec.startswith("sb3:"):
         _, algo, path = spec.split(":", 2)
         return _load_sb3(algo, path)
