@@ -12,6 +12,10 @@ ZoeRough-v0:
   # more than 0.07 rad/s (5 s average); the paper's ramps peak at 0.052, its rough terrain at
   # 0.5 m/s stays above 0.079 (measured here, tuning seeds)
   residual_gate: 0.07
+  # and, once open, shuts only below 0.035: rough ground dips under 0.07 for a few seconds here
+  # and there, and a gate shut there hands the last metres back to the base (the hand heading
+  # loop at gain 20: 0.142 deg on the nominal rough scenario with no release, 0.087 with it)
+  residual_gate_release: 0.035
   # a price on departing from the base, per unit² of (scale x correction) on each wheel, per step
   correction_cost: 1.0
   # and on its change from the last step, per unit² per wheel: a correction flipping between its
@@ -30,7 +34,12 @@ ZoeRough-v0:
   gamma: 0.98
   train_freq: 1
   gradient_steps: 3  # per step of the 6 envs: one update per two transitions
-  policy_kwargs: {net_arch: [128, 128]}
+  # generalised state-dependent exploration (gSDE, SB3's use_sde), its noise redrawn every 10
+  # steps (0.5 s): a turn shows in the heading only after a few steps, and white noise at 20 Hz
+  # averages out before it does; log_std_init -3 as rl-baselines3-zoo's gSDE configs
+  use_sde: true
+  sde_sample_freq: 10
+  policy_kwargs: {net_arch: [128, 128], log_std_init: -3}
   env_kwargs:
     sensor_noise: 1.0
     latency_steps: 1
