@@ -25,6 +25,9 @@ from zoe_env.wrappers import TerrainGate, residual_action
 GAIN = 20.0
 SCALE = 0.25  # as the shipped residual's: each wheel's rate by at most +-25 %
 GATE = 0.07  # rad/s, TerrainGate's threshold: the paper's ramps peak at 0.052, rough ground >= 0.079
+# rad/s, the level below which the open gate shuts again (as the shipped residual's): on the
+# nominal rough scenario 0.142 deg without it, 0.087 with it, as ungated (seeds 100000-100019)
+RELEASE = 0.035
 _HEADING = interface.field_slice("heading_error").start
 
 
@@ -33,7 +36,7 @@ class HeadingLoop:
 
     def __init__(self, dt: float = 0.05) -> None:
         self.base = Kinematic3D(dt=dt)
-        self.gate = TerrainGate(GATE, dt)
+        self.gate = TerrainGate(GATE, dt, release=RELEASE)
 
     def predict(
         self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True

@@ -48,16 +48,20 @@ hyperparams:
   learning_starts: 4000
   policy: MlpPolicy
   policy_kwargs:
+    log_std_init: -3
     net_arch:
     - 128
     - 128
+  sde_sample_freq: 10
   tau: 0.01
   train_freq: 1
+  use_sde: true
 n_envs: 6
 normalize_obs: true
 residual_deadband: 0.0
 residual_gate: 0.07
+residual_gate_release: 0.035
 residual_mode: turn
 residual_scale: 0.25
-seed: 0
+seed: 1
 timesteps: 100000
