@@ -439,7 +439,7 @@ def test_turn_mode_is_one_value_on_the_turn_pattern_and_turns_zoe_clockwise():
 
 
 def test_a_shut_gate_drives_the_paper_ramp_as_the_base_bitwise_whatever_the_agent():
-    """Over the paper's ramp on flat ground the gate of threshold 0.07 rad/s never opens."""
+    """Over the paper's ramp on flat ground the shipped agent's gate (0.07 rad/s) never opens."""
     plain = gym.make("ZoeRamp-v0", terrain="ramp_left")
     wrapped = ResidualAction(
         gym.make("ZoeRamp-v0", terrain="ramp_left"),
@@ -447,6 +447,7 @@ def test_a_shut_gate_drives_the_paper_ramp_as_the_base_bitwise_whatever_the_agen
         scale=0.25,
         mode="turn",
         gate=0.07,
+        gate_release=0.035,
         correction_cost=1.0,
     )
     base = Kinematic3D()
