@@ -258,10 +258,12 @@ class ResidualAction(
             self.observation_space = gym.spaces.Box(low, high, dtype=np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(action_size(self.mode),), dtype=np.float32)
         self._base = np.zeros(4, dtype=np.float32)
-        _check_gate(gate, gate_time_constant, gate_release)
-        dt = float(getattr(env.unwrapped, "dt", 0.05))
-        self.gate = TerrainGate(gate, dt, gate_time_constant, gate_release) if gate > 0.0 else None
-        self._open = self.gate is None
+        self.gate: TerrainGate | None = None
+        if gate > 0.0:
+            dt = float(getattr(env.unwrapped, "dt", 0.05))
+            self.gate = TerrainGate(gate, dt, gate_time_constant, gate_release)
+        else:
+            _check_gate(gate, gate_time_constant, gate_release)  # no gate, but bad arguments are errors
         self._last_wheels = np.zeros(4)  # the last step's scaled correction on each wheel
 
     def _base_action(self, obs: NDArray[np.float64], start: bool) -> NDArray[np.float32]:
@@ -281,8 +283,7 @@ class ResidualAction(
         self._base = self._base_action(obs, True)
         self._last_wheels = np.zeros(4)
         if self.gate is not None:
-            self.gate.reset()
-            self._open = self.gate.update(obs)
+            self.gate.observe(obs, episode_start=True)
         return self._observe(obs), info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -294,7 +295,7 @@ class ResidualAction(
         if not np.all(np.isfinite(correction)):
             raise ValueError(f"the residual action must be finite, got {correction.tolist()}")
         applied = dead_zone(correction, self.deadband)  # once: for the action and for its cost
-        if not self._open:
+        if self.gate is not None and not self.gate.open:
             applied = np.zeros_like(applied)  # the gate is shut: the base action, bit for bit
         combined = residual_action(self._base, applied, self.scale, self.mode)
         obs, reward, terminated, truncated, info = self.env.step(combined)
@@ -312,8 +313,8 @@ class ResidualAction(
                 reward = float(reward) + rate_cost
             self._last_wheels = wheels
         if self.gate is not None:
-            info["gate_open"] = self._open
-            self._open = self.gate.update(obs)
+            info["gate_open"] = self.gate.open  # the gate that let this step's correction through
+            self.gate.update(obs)
             info["gate_level"] = self.gate.level
         self._base = self._base_action(obs, False)
         return self._observe(obs), reward, terminated, truncated, info
