@@ -1,13 +1,15 @@
 """Score trained agents beside their bases on tuning seeds, and report them over training seeds.
 
-``python agents/evaluate_agents.py --group NAME=RUN[,RUN...] [--group ...] [--per-stratum N]
-[--json PATH] [--markdown PATH]``. Every stratum of heading-v1 is rebuilt on the agents' tuning
-seeds (``TUNING_BASES["agents"]``: never an evaluation seed) and the leaderboard's own runner
-scores each agent (``residual:RUN``, in its sandbox) and each group's base on it, by the suite's
-rule. A group is one configuration trained on several seeds; its report gives, as rliable does
-for RL results, every seed's score, their mean and spread, the interquartile mean over seeds x
-episodes and a stratified bootstrap CI over seeds and episodes, and the paired difference from
-the base with its CI. The store (``--db``) keeps every episode, so a rerun costs seconds.
+``python agents/evaluate_agents.py --group NAME=RUN[,RUN...] [--group ...] [--ablation
+REF=RUN[,RUN...]] [--per-stratum N] [--json PATH] [--markdown PATH]``. Every stratum of
+heading-v1 is rebuilt on the agents' tuning seeds (``TUNING_BASES["agents"]``: never an
+evaluation seed) and the leaderboard's own runner scores each agent (``residual:RUN``, in its
+sandbox) and each group's base on it, by the suite's rule. A group is one configuration trained
+on several seeds; its report gives, as rliable does for RL results, every seed's score, their
+mean and spread, the interquartile mean over seeds x episodes and a stratified bootstrap CI over
+seeds and episodes, and the paired difference from the base with its CI. An ablation compares
+runs that each change one part of the reference run's configuration with that run, paired
+episode by episode. The store (``--db``) keeps every episode, so a rerun costs seconds.
 """
 
 from __future__ import annotations
@@ -83,7 +85,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     from zoe_env.residual import ResidualConfig
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--group", action="append", required=True, metavar="NAME=RUN[,RUN...]")
+    p.add_argument("--group", action="append", default=[], metavar="NAME=RUN[,RUN...]")
+    p.add_argument(
+        "--ablation",
+        action="append",
+        default=[],
+        metavar="REF=RUN[,RUN...]",
+        help="each RUN changes one part of REF's configuration; each is paired with REF",
+    )
     p.add_argument("--per-stratum", type=int, default=3, help="tuning seeds per stratum (default 3)")
     p.add_argument("--db", default="runs/agents-tuning.db", help="the store of tuning episodes")
     p.add_argument("--workers", type=int)
@@ -91,6 +100,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--markdown", help="write the report as Markdown")
     args = p.parse_args(argv)
     groups = _groups(args.group)
+    ablations = {Path(ref): runs for ref, runs in _groups(args.ablation).items()}
+    if not groups and not ablations:
+        p.error("give at least one --group or --ablation")
     suite = on_tuning_seeds(load_suite("heading-v1"), TUNING_BASES["agents"], args.per_stratum)
     bases: dict[str, str] = {}
     subs = []
@@ -101,6 +113,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             raise SystemExit(f"group {name}: its runs sit on different bases or tracks: {sorted(base_names)}")
         bases[name] = next(iter(base_names))[0]
         subs += [parse_submission(f"residual:{r}") for r in runs]
+    for ref, runs in ablations.items():
+        configs = {ResidualConfig.load(r) for r in [ref, *runs]}
+        if len({(c.base, c.track) for c in configs}) != 1:
+            raise SystemExit(f"ablation of {ref}: its runs sit on different bases or tracks")
+        bases[str(ref)] = next(iter(configs)).base
+        subs += [parse_submission(f"residual:{r}") for r in [ref, *runs]]
+    subs = list({s.name: s for s in subs}.values())
     subs += [parse_submission(str(baselines_dir() / f"{b}.py")) for b in sorted(set(bases.values()))]
     names = [s.name for s in subs]
     if len(set(names)) != len(names):
@@ -115,24 +134,50 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for r in rows:
         by_entry[r["entry"]].append(r)
     labels = [ep.stratum for ep in suite.episodes()]
-    out: dict[str, Any] = {"suite": suite.version, "per_stratum": args.per_stratum, "groups": {}}
+    out: dict[str, Any] = {
+        "suite": suite.version,
+        "per_stratum": args.per_stratum,
+        "groups": {},
+        "ablations": {},
+    }
     sub_of = {s.name: s for s in subs}
+
+    def entry_scores(entry: str, track: str) -> np.ndarray:
+        m = rep.entry_track(suite, track, sub_of[entry], by_entry[entry])
+        assert m is not None, entry
+        return np.asarray(m["scores"])
+
+    def paired(a: str, sa: np.ndarray, b: str, sb: np.ndarray) -> dict[str, Any]:
+        _, pairs = scoring.compare({a: sa, b: sb}, labels, suite.rule)
+        return {"diff": pairs[0].diff, "ci95": list(pairs[0].ci)}
+
+    for ref, runs in ablations.items():
+        track = ResidualConfig.load(ref).track
+        base = bases[str(ref)]
+        ref_scores = entry_scores(ref.name, track)
+        base_scores = entry_scores(base, track)
+        out["ablations"][ref.name] = {
+            "track": track,
+            "base": base,
+            "base_score": float(100.0 * _stratum_mean(base_scores, labels)),
+            "ref_score": float(100.0 * _stratum_mean(ref_scores, labels)),
+            "runs": {
+                r.name: {
+                    "score": float(100.0 * _stratum_mean(entry_scores(r.name, track), labels)),
+                    "vs_ref": paired(r.name, entry_scores(r.name, track), ref.name, ref_scores),
+                    "vs_base": paired(r.name, entry_scores(r.name, track), base, base_scores),
+                }
+                for r in runs
+            },
+        }
     for name, runs in groups.items():
         track = ResidualConfig.load(runs[0]).track
         base = bases[name]
 
-        def scores(entry: str, track: str = track) -> np.ndarray:
-            m = rep.entry_track(suite, track, sub_of[entry], by_entry[entry])
-            assert m is not None, entry
-            return np.asarray(m["scores"])
-
-        per_seed = {r.name: scores(r.name) for r in runs}
-        base_scores = scores(base)
+        per_seed = {r.name: entry_scores(r.name, track) for r in runs}
+        base_scores = entry_scores(base, track)
         spread = seed_spread(per_seed, labels)
-        diffs = {}
-        for run, s in per_seed.items():
-            _, pairs = scoring.compare({run: s, base: base_scores}, labels, suite.rule)
-            diffs[run] = {"diff": pairs[0].diff, "ci95": list(pairs[0].ci)}
+        diffs = {run: paired(run, s, base, base_scores) for run, s in per_seed.items()}
         track_report = report["tracks"][track]
         cells = {e["entry"]: e for e in track_report["entries"]}
         out["groups"][name] = {
@@ -158,6 +203,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     return out
 
 
+def _stratum_mean(scores: np.ndarray, labels: list[str]) -> float:
+    """Return the mean over strata of each stratum's mean score (the suite's rule)."""
+    lab = np.asarray(labels)
+    return float(np.mean([scores[lab == st].mean() for st in dict.fromkeys(labels)]))
+
+
+def _diff(d: dict[str, Any]) -> str:
+    return f"{d['diff']:+.1f} [{d['ci95'][0]:+.1f}, {d['ci95'][1]:+.1f}]"
+
+
 def _markdown(out: dict[str, Any]) -> str:
     lines = [
         f"tuning suite {out['suite']}, {out['per_stratum']} seeds a stratum (never evaluation seeds)",
@@ -172,10 +227,7 @@ def _markdown(out: dict[str, Any]) -> str:
             f"| {g['base']} (the base) | {g['base_score']:.1f} |",
         ]
         for run, s in g["per_seed"].items():
-            d = g["paired_with_base"][run]
-            lines.append(
-                f"| {run} | {s:.1f} ({d['diff']:+.1f} [{d['ci95'][0]:+.1f}, {d['ci95'][1]:+.1f}] vs base) |"
-            )
+            lines.append(f"| {run} | {s:.1f} ({_diff(g['paired_with_base'][run])} vs base) |")
         lines += [
             f"| over seeds | mean {g['mean']:.1f} (spread {g['spread'][0]:.1f}-{g['spread'][1]:.1f}); "
             f"IQM {g['iqm']:.1f}; {g['score']:.1f} [{g['ci95'][0]:.1f}, {g['ci95'][1]:.1f}] |",
@@ -192,6 +244,18 @@ def _markdown(out: dict[str, Any]) -> str:
                 err = c["mean_abs_final_heading_error_deg"]
                 cells.append(f"{c['score']:.1f} ({err:.2f}°)" if err is not None else f"{c['score']:.1f}")
             lines.append(f"| {st} | " + " | ".join(cells) + " |")
+        lines.append("")
+    for ref, a in out["ablations"].items():
+        lines += [
+            f"### ablation of {ref} ({a['track']} track, on {a['base']}; paired 95 % CIs)",
+            "",
+            "| run | score | vs the reference run | vs the base |",
+            "|---|---:|---:|---:|",
+            f"| {a['base']} (the base) | {a['base_score']:.1f} | | |",
+            f"| {ref} (the reference) | {a['ref_score']:.1f} | | |",
+        ]
+        for run, r in a["runs"].items():
+            lines.append(f"| {run} | {r['score']:.1f} | {_diff(r['vs_ref'])} | {_diff(r['vs_base'])} |")
         lines.append("")
     return "\n".join(lines)
 

@@ -1,6 +1,7 @@
 """Plot the learning curves of a configuration's training seeds on one PNG.
 
-``python agents/plot_learning_curve.py OUT.png NAME=RUN[,RUN...] [NAME=...]``. Each run's
+``python agents/plot_learning_curve.py OUT.png NAME=RUN[,RUN...] [NAME=...]``, one panel a
+configuration (their rewards differ, so their returns do not share an axis). Each run's
 validation return (SB3's ``evaluations.npz``: the same tuning episodes at every evaluation) is a
 thin line; each configuration's mean over its seeds a thick one; a dashed line at the level of
 the configuration's base (a zero correction on the same episodes).
@@ -23,8 +24,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(__doc__)
     out, groups = args[0], args[1:]
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    for k, group in enumerate(groups):
+    fig, axes = plt.subplots(1, len(groups), figsize=(6 * len(groups), 3.5), squeeze=False)
+    for k, (group, ax) in enumerate(zip(groups, axes[0], strict=True)):
         name, _, runs = group.partition("=")
         curves = []
         for run in runs.split(","):
@@ -42,10 +43,12 @@ def main(argv: list[str] | None = None) -> None:
         trainer = runpy.run_path(str(Path(__file__).with_name("train_residual.py")))
         level = trainer["base_return"](record["conf"], record["env"])
         ax.axhline(level, color=f"C{k}", ls="--", lw=1.2, label=f"its base, zero correction ({level:.0f})")
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("validation return (8 tuning episodes)")
-    ax.grid(alpha=0.3)
-    ax.legend()
+        ax.set_title(f"{name}: {record['residual']['base']} + residual")
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("validation return (8 tuning episodes)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
     save(fig, out, dpi=100)
     print(f"wrote {out}")
 

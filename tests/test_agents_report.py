@@ -1,0 +1,79 @@
+"""The seed-spread report of ``agents/evaluate_agents.py``: the suite's rule, over training seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rliable import metrics
+
+from agents import evaluate_agents as ev
+
+pytestmark = pytest.mark.core
+
+# two strata of unequal size: the rule weighs strata, not episodes
+LABELS = ["ramp"] * 2 + ["rough"] * 4
+
+
+def test_a_seed_scores_by_the_suites_rule_with_strata_weighed_equally() -> None:
+    scores = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    assert ev._stratum_mean(scores, LABELS) == pytest.approx(0.5)  # not 2/6
+    out = ev.seed_spread({"s1": scores}, LABELS, resamples=50)
+    assert out["per_seed"]["s1"] == pytest.approx(50.0)
+
+
+def test_spread_mean_and_iqm_over_seeds() -> None:
+    rng = np.random.default_rng(3)
+    per_seed = {f"s{i}": rng.uniform(0, 1, len(LABELS)) for i in range(3)}
+    out = ev.seed_spread(per_seed, LABELS, resamples=400)
+    by_hand = {k: 100 * ev._stratum_mean(v, LABELS) for k, v in per_seed.items()}
+    assert out["per_seed"] == pytest.approx(by_hand)
+    assert out["mean"] == pytest.approx(np.mean(list(by_hand.values())))
+    assert out["spread"] == pytest.approx([min(by_hand.values()), max(by_hand.values())])
+    assert out["iqm"] == pytest.approx(100 * metrics.aggregate_iqm(np.stack(list(per_seed.values()))))
+    lo, hi = out["ci95"]
+    assert lo < out["score"] < hi
+
+
+def test_the_bootstrap_resamples_seeds_as_well_as_episodes() -> None:
+    # every seed's episodes are equal within the seed: only resampling seeds makes the CI wide
+    per_seed = {"good": np.ones(len(LABELS)), "bad": np.zeros(len(LABELS))}
+    out = ev.seed_spread(per_seed, LABELS, resamples=400)
+    assert out["score"] == pytest.approx(50.0)
+    assert out["ci95"][0] == pytest.approx(0.0)
+    assert out["ci95"][1] == pytest.approx(100.0)
+    one = ev.seed_spread({"good": np.ones(len(LABELS))}, LABELS, resamples=50)
+    assert one["ci95"] == pytest.approx([100.0, 100.0])
+
+
+def test_groups_and_ablations_are_parsed_or_refused_by_name() -> None:
+    assert ev._groups(["ff=runs/a,runs/b"]) == {"ff": [ev.Path("runs/a"), ev.Path("runs/b")]}
+    with pytest.raises(SystemExit, match="NAME=RUN"):
+        ev._groups(["runs/a"])
+    with pytest.raises(SystemExit):
+        ev.main(["--per-stratum", "1"])  # neither a group nor an ablation
+
+
+def test_the_ablation_table_pairs_each_run_with_its_reference() -> None:
+    out = {
+        "suite": "heading-v1+x",
+        "per_stratum": 3,
+        "groups": {},
+        "ablations": {
+            "ff_s1": {
+                "track": "feedforward",
+                "base": "kinematic_3d",
+                "base_score": 63.4,
+                "ref_score": 23.4,
+                "runs": {
+                    "ff_add_s1": {
+                        "score": 30.0,
+                        "vs_ref": {"diff": 6.6, "ci95": [1.0, 12.0]},
+                        "vs_base": {"diff": -33.4, "ci95": [-40.0, -27.0]},
+                    }
+                },
+            }
+        },
+    }
+    text = ev._markdown(out)
+    assert "| ff_add_s1 | 30.0 | +6.6 [+1.0, +12.0] | -33.4 [-40.0, -27.0] |" in text
+    assert "| ff_s1 (the reference) | 23.4 |" in text
