@@ -36,7 +36,12 @@ def add_leaderboard_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--quick", action="store_true", help="a smoke run: one seed per stratum, 2-D and 3-D only; no ranking"
     )
-    p.add_argument("--markdown", metavar="PATH", help="write the ranked tables as Markdown")
+    p.add_argument("--markdown", metavar="PATH", help="write the report as Markdown")
+    p.add_argument(
+        "--readme",
+        metavar="PATH",
+        help="rewrite the feedforward table between PATH's generated-block markers (the README's)",
+    )
     p.add_argument("--plots", metavar="DIR", help="write the per-stratum scores and profiles as PNGs")
     p.add_argument("--html", metavar="PATH", help="write the report as one self-contained web page")
     _add_common(p)
@@ -95,6 +100,8 @@ def _write(report: dict[str, Any], args: argparse.Namespace) -> None:
     if args.markdown:
         with open(args.markdown, "w") as fh:
             fh.write(rep.to_markdown(report))
+    if getattr(args, "readme", None):
+        rep.write_readme_table(report, args.readme)
     if args.json:
         with open(args.json, "w") as fh:
             fh.write(rep.to_json(report))

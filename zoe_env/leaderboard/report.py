@@ -24,7 +24,7 @@ from zoe_env.leaderboard import scoring
 from zoe_env.leaderboard.submission import Submission
 from zoe_env.leaderboard.suite import Suite
 
-__all__ = ["build_report", "scoring_hash", "to_json", "to_markdown", "to_table"]
+__all__ = ["build_report", "scoring_hash", "to_json", "to_markdown", "to_table", "write_readme_table"]
 
 PROFILE_POINTS = 25  # tolerances of the performance profiles, log-spaced from the floor to the cap
 
@@ -386,37 +386,128 @@ def to_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def to_markdown(report: dict[str, Any], tracks: Sequence[str] | None = None) -> str:
-    """Return the ranked tables as Markdown (the README shows the feedforward track's)."""
+def to_markdown(report: dict[str, Any], tracks: Sequence[str] | None = None, detail: bool = True) -> str:
+    """Return the report as Markdown: per track the ranked table and, with ``detail``, the cells.
+
+    ``detail`` adds the per-stratum cells, the pairwise tests, the fresh-seed audit, the sandbox
+    and the stress list (``docs/leaderboard.md``); without it, the ranked tables alone (the README's).
+    """
     out = [f"_{_header(report)}_"]
     for track, t in report["tracks"].items():
         if tracks is not None and track not in tracks:
             continue
+        entries = t["entries"]
         out += [
             "",
             f"**{track}**",
             "",
             "| rank | entry | score [95 % CI] | completion | median \\|final heading error\\| (deg) | RMS "
-            "cross-track (m) |",
-            "|---:|---|---:|---:|---:|---:|",
+            "cross-track (m) | failures |",
+            "|---:|---|---:|---:|---:|---:|---|",
         ]
-        for e in t["entries"]:
+        for e in entries:
             low, high = e["score_ci95"]
             out.append(
                 f"| {e['rank_group']} | {e['entry']} | {e['score']:.1f} [{low:.1f}, {high:.1f}] | "
                 f"{100 * e['completion']:.0f} % | {_fmt(e['median_abs_final_heading_error_deg'], '.3f')} | "
-                f"{_fmt(e['rms_cross_track_error_m'], '.3f')} |"
+                f"{_fmt(e['rms_cross_track_error_m'], '.3f')} | {_failures(e['failures'])} |"
             )
         if t["min_detectable_difference"] is not None:
             out += [
                 "",
-                f"Score: 0-100, the mean over strata of bounded per-episode scores (a failure 0). Rank: 1 "
-                "+ the "
-                f"entries significantly better (paired bootstrap, Holm-corrected, 95 %); the minimum "
-                "detectable "
-                f"difference is {t['min_detectable_difference']:.1f} points.",
+                "Score: 0-100, the mean over strata of bounded per-episode scores (a failure 0). Rank: 1 + "
+                "the entries significantly better (paired bootstrap, Holm-corrected, 95 %); the minimum "
+                f"detectable difference is {t['min_detectable_difference']:.1f} points.",
             ]
+        if detail and entries:
+            out += _markdown_cells(entries, t["pairs"])
+    if detail:
+        out += _markdown_integrity(report)
     return "\n".join(out) + "\n"
+
+
+def _markdown_cells(entries: list[dict[str, Any]], pairs: list[dict[str, Any]]) -> list[str]:
+    names = [e["entry"] for e in entries]
+    out = [
+        "",
+        "Per stratum: score [95 % CI] (* every episode scored the same).",
+        "",
+        "| stratum | n | " + " | ".join(names) + " |",
+        "|---|---:|" + "---:|" * len(names),
+    ]
+    for s, first in entries[0]["strata"].items():
+        cells = []
+        for e in entries:
+            c = e["strata"][s]
+            mark = "\\*" if c["deterministic"] else ""
+            cells.append(f"{c['score']:.1f} [{c['ci95'][0]:.0f}, {c['ci95'][1]:.0f}]{mark}")
+        out.append(f"| {s} | {first['n']} | " + " | ".join(cells) + " |")
+    if pairs:
+        out += [
+            "",
+            "| a - b | difference [95 % paired CI] | P(a > b) | Holm-significant |",
+            "|---|---:|---:|---|",
+        ]
+        for pr in pairs:
+            out.append(
+                f"| {pr['a']} - {pr['b']} | {pr['diff']:+.1f} [{pr['ci95'][0]:+.1f}, {pr['ci95'][1]:+.1f}] | "
+                f"{pr['poi']:.2f} | {'yes' if pr['significant'] else 'no'} |"
+            )
+    return out
+
+
+def _markdown_integrity(report: dict[str, Any]) -> list[str]:
+    out: list[str] = []
+    for track, rows_ in report.get("audit", {}).items():
+        if rows_:
+            out += [
+                "",
+                f"**Fresh-seed audit, {track}**: fixed - fresh score in points (flagged: CI above 0 and the "
+                "gap over the rule's bound).",
+                "",
+                "| entry | fixed | fresh (episodes) | gap [95 % CI] | flagged |",
+                "|---|---:|---:|---:|---|",
+            ]
+            for a in rows_:
+                out.append(
+                    f"| {a['entry']} | {a['fixed']:.1f} | {a['fresh']:.1f} ({a['fresh_episodes']}) | "
+                    f"{a['gap']:+.1f} [{a['gap_ci95'][0]:+.1f}, {a['gap_ci95'][1]:+.1f}] | "
+                    f"{'yes' if a['flagged'] else 'no'} |"
+                )
+    box = report.get("sandbox") or {}
+    if box:
+        out += [
+            "",
+            f"**Sandbox**: Landlock ABI {box.get('landlock_abi')}; filesystem {box.get('filesystem')}; "
+            f"network {box.get('network')}; signals {box.get('signals')}; limits {box.get('limits')}.",
+        ]
+    if report["stress"]:
+        out += ["", "**Stress list** (no reference controller completes these; not scored):", ""]
+        for s in report["stress"]:
+            done = ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in sorted(s["completed"].items())) or "-"
+            out.append(f"- {s['stratum']}/{s['case']} seed {s['seed']}: completed by {done}")
+    return out
+
+
+README_BEGIN = "<!-- zoe leaderboard --readme: the feedforward track -->"
+README_END = "<!-- end of the generated table -->"
+
+
+def write_readme_table(report: dict[str, Any], path: str | Path) -> None:
+    """Replace the block between the README's markers with the feedforward track's ranked table.
+
+    Raises ``ValueError`` naming the markers when ``path`` lacks either of them.
+    """
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    if README_BEGIN not in text or README_END not in text:
+        raise ValueError(
+            f"{path} has no generated block: expected the lines {README_BEGIN!r} and {README_END!r}"
+        )
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    table = to_markdown(report, ["feedforward"], detail=False)
+    path.write_text(f"{head}{README_BEGIN}\n{table}{README_END}{tail}", encoding="utf-8")
 
 
 def to_json(report: dict[str, Any]) -> str:
