@@ -17,3 +17,42 @@ def test_the_observation_document_is_the_generated_one():
     assert (DOCS / "observation.md").read_text() == observation_markdown(), (
         "run: python -m zoe_env.docs > docs/observation.md"
     )
+
+
+def _readme_block(text: str) -> str:
+    from zoe_env.leaderboard.report import README_BEGIN, README_END
+
+    return text.split(README_BEGIN, 1)[1].split(README_END, 1)[0].strip()
+
+
+def test_the_readme_table_and_the_leaderboard_page_are_the_shipped_reports():
+    import json
+
+    from zoe_env.leaderboard.report import to_markdown
+
+    report = json.loads((DOCS / "leaderboard.json").read_text())
+    assert report["version"].startswith("heading-v1")
+    readme = (DOCS.parent / "README.md").read_text()
+    assert _readme_block(readme) == to_markdown(report, ["feedforward"], detail=False).strip(), (
+        "run: zoe leaderboard --readme README.md --json docs/leaderboard.json --markdown docs/leaderboard.md"
+    )
+    assert (DOCS / "leaderboard.md").read_text() == to_markdown(report)
+
+
+def test_the_readme_block_is_rewritten_in_place_and_a_missing_marker_is_named(tmp_path):
+    import json
+
+    from zoe_env.leaderboard.report import README_BEGIN, README_END, write_readme_table
+
+    report = json.loads((DOCS / "leaderboard.json").read_text())
+    page = tmp_path / "README.md"
+    page.write_text(f"# title\n\n{README_BEGIN}\nstale table\n{README_END}\n\nafter\n")
+    write_readme_table(report, page)
+    once = page.read_text()
+    assert "stale table" not in once and once.startswith("# title\n") and once.endswith("\nafter\n")
+    assert "| rank | entry |" in _readme_block(once) and "path_following" not in _readme_block(once)
+    write_readme_table(report, page)
+    assert page.read_text() == once
+    page.write_text("# no markers\n")
+    with pytest.raises(ValueError, match="generated block"):
+        write_readme_table(report, page)
