@@ -86,3 +86,13 @@ def test_kw_values_parse_into_the_config_groups():
     }
     with pytest.raises(ValueError, match="already given a value"):
         parse_kwargs(["sensing=ideal", "sensing.gyro_bias=0"])
+
+
+def test_a_readme_without_its_markers_fails_before_anything_runs(tmp_path):
+    page = tmp_path / "README.md"
+    page.write_text("# a README with no generated block\n")
+    db = tmp_path / "lb.db"
+    with pytest.raises(SystemExit, match="generated block"):
+        main(["leaderboard", "--quick", "--db", str(db), "--readme", str(page)])
+    assert not db.exists()  # refused before the store was opened, so no episode ran
+    assert page.read_text() == "# a README with no generated block\n"

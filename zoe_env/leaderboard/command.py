@@ -100,8 +100,6 @@ def _write(report: dict[str, Any], args: argparse.Namespace) -> None:
     if args.markdown:
         with open(args.markdown, "w") as fh:
             fh.write(rep.to_markdown(report))
-    if getattr(args, "readme", None):
-        rep.write_readme_table(report, args.readme)
     if args.json:
         with open(args.json, "w") as fh:
             fh.write(rep.to_json(report))
@@ -111,6 +109,8 @@ def _write(report: dict[str, Any], args: argparse.Namespace) -> None:
         from zoe_env.leaderboard.html import write_html
 
         write_html(report, args.html)
+    if getattr(args, "readme", None):  # last: its markers were checked before the run
+        rep.write_readme_table(report, args.readme)
 
 
 def leaderboard_main(args: argparse.Namespace) -> int:
@@ -130,7 +130,9 @@ def leaderboard_main(args: argparse.Namespace) -> int:
         if args.quick and not args.entry:
             specs = [s for s in specs if s.endswith(("kinematic_2d.py", "kinematic_3d.py"))]
         subs = [parse_submission(s) for s in specs]
-    except ValueError as err:
+        if args.readme:
+            rep.readme_block(args.readme)  # a README without its markers fails now, not after the run
+    except (ValueError, OSError) as err:
         raise SystemExit(f"zoe: {err}") from None
     names = [s.name for s in subs]
     if len(set(names)) != len(names):

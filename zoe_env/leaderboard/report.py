@@ -24,7 +24,15 @@ from zoe_env.leaderboard import scoring
 from zoe_env.leaderboard.submission import Submission
 from zoe_env.leaderboard.suite import Suite
 
-__all__ = ["build_report", "scoring_hash", "to_json", "to_markdown", "to_table", "write_readme_table"]
+__all__ = [
+    "build_report",
+    "readme_block",
+    "scoring_hash",
+    "to_json",
+    "to_markdown",
+    "to_table",
+    "write_readme_table",
+]
 
 PROFILE_POINTS = 25  # tolerances of the performance profiles, log-spaced from the floor to the cap
 
@@ -493,21 +501,29 @@ README_BEGIN = "<!-- zoe leaderboard --readme: the feedforward track -->"
 README_END = "<!-- end of the generated table -->"
 
 
+def readme_block(path: str | Path) -> tuple[str, str]:
+    """Return the text of ``path`` before and after its generated block.
+
+    Raises ``ValueError`` naming the markers when ``path`` lacks either of them, in order.
+    """
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    begin, end = text.find(README_BEGIN), text.find(README_END)
+    if begin < 0 or end < begin:
+        raise ValueError(
+            f"{path} has no generated block: expected the line {README_BEGIN!r}, then {README_END!r}"
+        )
+    return text[:begin], text[end + len(README_END) :]
+
+
 def write_readme_table(report: dict[str, Any], path: str | Path) -> None:
     """Replace the block between the README's markers with the feedforward track's ranked table.
 
     Raises ``ValueError`` naming the markers when ``path`` lacks either of them.
     """
-    path = Path(path)
-    text = path.read_text(encoding="utf-8")
-    if README_BEGIN not in text or README_END not in text:
-        raise ValueError(
-            f"{path} has no generated block: expected the lines {README_BEGIN!r} and {README_END!r}"
-        )
-    head, rest = text.split(README_BEGIN, 1)
-    _, tail = rest.split(README_END, 1)
+    head, tail = readme_block(path)
     table = to_markdown(report, ["feedforward"], detail=False)
-    path.write_text(f"{head}{README_BEGIN}\n{table}{README_END}{tail}", encoding="utf-8")
+    Path(path).write_text(f"{head}{README_BEGIN}\n{table}{README_END}{tail}", encoding="utf-8")
 
 
 def to_json(report: dict[str, Any]) -> str:
