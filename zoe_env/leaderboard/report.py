@@ -300,6 +300,17 @@ def _failures(counts: dict[str, int]) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "-"
 
 
+def _gap(audit_row: dict[str, Any]) -> str:
+    """Return an audit row's fixed - fresh gap with its CI, as both renderers print it."""
+    low, high = audit_row["gap_ci95"]
+    return f"{audit_row['gap']:+.1f} [{low:+.1f}, {high:+.1f}]"
+
+
+def _completed_by(stress_row: dict[str, Any]) -> str:
+    """Return which reference controllers completed a stress episode, as both renderers print it."""
+    return ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in sorted(stress_row["completed"].items())) or "-"
+
+
 def _header(report: dict[str, Any]) -> str:
     packages = ", ".join(f"{k} {v}" for k, v in sorted(report["versions"].items()))
     return (
@@ -377,7 +388,7 @@ def to_table(report: dict[str, Any]) -> str:
                 lines.append(
                     f"  {a['entry']}: fixed {a['fixed']:.1f}, fresh {a['fresh']:.1f} "
                     f"({a['fresh_episodes']} episodes), "
-                    f"gap {a['gap']:+.1f} [{a['gap_ci95'][0]:+.1f}, {a['gap_ci95'][1]:+.1f}]{mark}"
+                    f"gap {_gap(a)}{mark}"
                 )
     box = report.get("sandbox") or {}
     if box:
@@ -389,7 +400,7 @@ def to_table(report: dict[str, Any]) -> str:
     if report["stress"]:
         lines += ["", "stress list (no reference controller completes these; not scored): completed by"]
         for s in report["stress"]:
-            done = ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in sorted(s["completed"].items())) or "-"
+            done = _completed_by(s)
             lines.append(f"  {s['stratum']}/{s['case']} seed {s['seed']}: {done}")
     return "\n".join(lines)
 
@@ -479,7 +490,7 @@ def _markdown_integrity(report: dict[str, Any]) -> list[str]:
             for a in rows_:
                 out.append(
                     f"| {a['entry']} | {a['fixed']:.1f} | {a['fresh']:.1f} ({a['fresh_episodes']}) | "
-                    f"{a['gap']:+.1f} [{a['gap_ci95'][0]:+.1f}, {a['gap_ci95'][1]:+.1f}] | "
+                    f"{_gap(a)} | "
                     f"{'yes' if a['flagged'] else 'no'} |"
                 )
     box = report.get("sandbox") or {}
@@ -492,7 +503,7 @@ def _markdown_integrity(report: dict[str, Any]) -> list[str]:
     if report["stress"]:
         out += ["", "**Stress list** (no reference controller completes these; not scored):", ""]
         for s in report["stress"]:
-            done = ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in sorted(s["completed"].items())) or "-"
+            done = _completed_by(s)
             out.append(f"- {s['stratum']}/{s['case']} seed {s['seed']}: completed by {done}")
     return out
 
