@@ -1,7 +1,8 @@
 """Score trained agents beside their bases on tuning seeds, and report them over training seeds.
 
 ``python agents/evaluate_agents.py --group NAME=RUN[,RUN...] [--group ...] [--ablation
-REF=RUN[,RUN...]] [--per-stratum N] [--json PATH] [--markdown PATH]``. Every stratum of
+REF=RUN[,RUN...]] [--part NAME=REF:RUN[,REF:RUN...]] [--per-stratum N] [--json PATH]
+[--markdown PATH]``. Every stratum of
 heading-v1 is rebuilt on the agents' tuning seeds (``TUNING_BASES["agents"]``: never an
 evaluation seed) and the leaderboard's own runner scores each agent (``residual:RUN``, in its
 sandbox) and each group's base on it, by the suite's rule. A group is one configuration trained
@@ -9,7 +10,9 @@ on several seeds; its report gives, as rliable does for RL results, every seed's
 mean and spread, the interquartile mean over seeds x episodes and a stratified bootstrap CI over
 seeds and episodes, and the paired difference from the base with its CI. An ablation compares
 runs that each change one part of the reference run's configuration with that run, paired
-episode by episode. The store (``--db``) keeps every episode, so a rerun costs seconds.
+episode by episode; a part over seeds pools such pairs, one a training seed, into the mean
+difference with a bootstrap CI over seeds and episodes. The store (``--db``) keeps every
+episode, so a rerun costs seconds.
 """
 
 from __future__ import annotations
@@ -73,6 +76,56 @@ def seed_spread(
     }
 
 
+def _parts(texts: list[str]) -> dict[str, list[tuple[Path, Path]]]:
+    out: dict[str, list[tuple[Path, Path]]] = {}
+    for name, runs in _groups(texts).items():
+        pairs = []
+        for text in runs:
+            ref, sep, run = str(text).partition(":")
+            if not sep or not ref or not run:
+                raise SystemExit(f"--part {name}: each pair is REF:RUN, got {str(text)!r}")
+            pairs.append((Path(ref), Path(run)))
+        out[name] = pairs
+    return out
+
+
+def part_effect(
+    pairs: dict[str, tuple[np.ndarray, np.ndarray]],
+    labels: list[str],
+    resamples: int = 4000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Return a part's effect over training seeds: the mean of (run - reference) score.
+
+    ``pairs`` maps a training seed's label to (reference scores, run scores) over the same
+    episodes (in [0, 1], in the order of ``labels``). The score is the suite's (100 x the mean
+    over strata); the bootstrap resamples seed pairs and, within each stratum, episodes, the
+    same episodes for a run and its reference, so the difference stays paired.
+    """
+    keys = list(pairs)
+    ref = np.stack([pairs[k][0] for k in keys])
+    run = np.stack([pairs[k][1] for k in keys])
+    codes = np.unique(np.asarray(labels), return_inverse=True)[1]
+    strata = [np.flatnonzero(codes == c) for c in range(codes.max() + 1)]
+
+    def score(m: np.ndarray, cols: list[np.ndarray]) -> np.ndarray:
+        per_seed: np.ndarray = 100.0 * np.stack([m[:, c].mean(axis=1) for c in cols]).mean(axis=0)
+        return per_seed
+
+    per_seed = score(run, strata) - score(ref, strata)
+    rng = np.random.default_rng(seed)
+    boot = np.empty(resamples)
+    for i in range(resamples):
+        rows = rng.integers(0, len(keys), len(keys))
+        cols = [rng.choice(c, c.size) for c in strata]
+        boot[i] = float(np.mean(score(run[rows], cols) - score(ref[rows], cols)))
+    return {
+        "per_seed": {k: float(d) for k, d in zip(keys, per_seed, strict=True)},
+        "mean": float(per_seed.mean()),
+        "ci95": [float(v) for v in np.percentile(boot, [2.5, 97.5])],
+    }
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the evaluation, print and write the report; return it."""
     from zoe_env.leaderboard import report as rep
@@ -93,6 +146,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         metavar="REF=RUN[,RUN...]",
         help="each RUN changes one part of REF's configuration; each is paired with REF",
     )
+    p.add_argument(
+        "--part",
+        action="append",
+        default=[],
+        metavar="NAME=REF:RUN[,REF:RUN...]",
+        help="one part's effect over training seeds: each RUN changes it in REF, one pair a seed",
+    )
     p.add_argument("--per-stratum", type=int, default=3, help="tuning seeds per stratum (default 3)")
     p.add_argument("--db", default="runs/agents-tuning.db", help="the store of tuning episodes")
     p.add_argument("--workers", type=int)
@@ -101,8 +161,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = p.parse_args(argv)
     groups = _groups(args.group)
     ablations = {Path(ref): runs for ref, runs in _groups(args.ablation).items()}
+    parts = _parts(args.part)
+    for pairs in parts.values():
+        for ref, run in pairs:  # a part's pairs are scored as ablations of their references
+            ablations.setdefault(ref, [])
+            if run not in ablations[ref]:
+                ablations[ref].append(run)
     if not groups and not ablations:
-        p.error("give at least one --group or --ablation")
+        p.error("give at least one --group, --ablation or --part")
     suite = on_tuning_seeds(load_suite("heading-v1"), TUNING_BASES["agents"], args.per_stratum)
     bases: dict[str, str] = {}
     subs = []
@@ -139,6 +205,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "per_stratum": args.per_stratum,
         "groups": {},
         "ablations": {},
+        "parts": {},
     }
     sub_of = {s.name: s for s in subs}
 
@@ -170,6 +237,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 for r in runs
             },
         }
+    for name, pairs in parts.items():
+        track = ResidualConfig.load(pairs[0][0]).track
+        effect = part_effect(
+            {
+                f"{ref.name}:{run.name}": (entry_scores(ref.name, track), entry_scores(run.name, track))
+                for ref, run in pairs
+            },
+            labels,
+        )
+        out["parts"][name] = {"track": track, **effect}
     for name, runs in groups.items():
         track = ResidualConfig.load(runs[0]).track
         base = bases[name]
@@ -256,6 +333,17 @@ def _markdown(out: dict[str, Any]) -> str:
         ]
         for run, r in a["runs"].items():
             lines.append(f"| {run} | {r['score']:.1f} | {_diff(r['vs_ref'])} | {_diff(r['vs_base'])} |")
+        lines.append("")
+    if out.get("parts"):
+        lines += [
+            "### parts over training seeds (run - reference, bootstrap 95 % CI over seeds x episodes)",
+            "",
+            "| part | per seed | mean [95 % CI] |",
+            "|---|---|---:|",
+        ]
+        for name, e in out["parts"].items():
+            seeds = ", ".join(f"{k} {d:+.1f}" for k, d in e["per_seed"].items())
+            lines.append(f"| {name} | {seeds} | {_diff({'diff': e['mean'], 'ci95': e['ci95']})} |")
         lines.append("")
     return "\n".join(lines)
 

@@ -77,3 +77,62 @@ def test_the_ablation_table_pairs_each_run_with_its_reference() -> None:
     text = ev._markdown(out)
     assert "| ff_add_s1 | 30.0 | +6.6 [+1.0, +12.0] | -33.4 [-40.0, -27.0] |" in text
     assert "| ff_s1 (the reference) | 23.4 |" in text
+
+
+def test_a_parts_effect_is_the_mean_over_seeds_of_each_pairs_difference() -> None:
+    rng = np.random.default_rng(5)
+    pairs = {f"s{i}": (rng.uniform(0, 1, len(LABELS)), rng.uniform(0, 1, len(LABELS))) for i in range(3)}
+    out = ev.part_effect(pairs, LABELS, resamples=400)
+    by_hand = {
+        k: 100 * (ev._stratum_mean(run, LABELS) - ev._stratum_mean(ref, LABELS))
+        for k, (ref, run) in pairs.items()
+    }
+    assert out["per_seed"] == pytest.approx(by_hand)
+    assert out["mean"] == pytest.approx(np.mean(list(by_hand.values())))
+    assert out["ci95"][0] < out["mean"] < out["ci95"][1]
+
+
+def test_a_parts_bootstrap_keeps_each_run_paired_with_its_reference() -> None:
+    # the run is its reference plus 0.1 on every episode: a paired resample sees +10 every time,
+    # where resampling the run's episodes apart from its reference's would not
+    rng = np.random.default_rng(6)
+    pairs = {}
+    for i in range(3):
+        ref = rng.uniform(0, 0.9, len(LABELS))
+        pairs[f"s{i}"] = (ref, ref + 0.1)
+    out = ev.part_effect(pairs, LABELS, resamples=400)
+    assert out["mean"] == pytest.approx(10.0)
+    assert out["ci95"] == pytest.approx([10.0, 10.0])
+
+
+def test_a_parts_bootstrap_resamples_seeds() -> None:
+    zeros, ones = np.zeros(len(LABELS)), np.ones(len(LABELS))
+    # one seed says the part helps by 100 points, the other that it costs 100: no consistent sign
+    out = ev.part_effect({"s1": (zeros, ones), "s2": (ones, zeros)}, LABELS, resamples=400)
+    assert out["mean"] == pytest.approx(0.0)
+    assert out["ci95"] == pytest.approx([-100.0, 100.0])
+
+
+def test_parts_are_parsed_as_reference_run_pairs_or_refused_by_name() -> None:
+    assert ev._parts(["cost=runs/a:runs/b,runs/c:runs/d"]) == {
+        "cost": [(ev.Path("runs/a"), ev.Path("runs/b")), (ev.Path("runs/c"), ev.Path("runs/d"))]
+    }
+    with pytest.raises(SystemExit, match="REF:RUN"):
+        ev._parts(["cost=runs/a,runs/b"])
+    text = ev._markdown(
+        {
+            "suite": "heading-v1+x",
+            "per_stratum": 3,
+            "groups": {},
+            "ablations": {},
+            "parts": {
+                "cost": {
+                    "track": "feedforward",
+                    "per_seed": {"a:b": 2.5, "c:d": -1.0},
+                    "mean": 0.75,
+                    "ci95": [-3.0, 4.0],
+                }
+            },
+        }
+    )
+    assert "| cost | a:b +2.5, c:d -1.0 | +0.8 [-3.0, +4.0] |" in text
