@@ -56,3 +56,47 @@ def test_the_readme_block_is_rewritten_in_place_and_a_missing_marker_is_named(tm
     page.write_text("# no markers\n")
     with pytest.raises(ValueError, match="generated block"):
         write_readme_table(report, page)
+
+
+AGENTS = DOCS.parent / "agents"
+
+
+def test_the_agents_tuning_report_and_readme_tables_are_the_shipped_seed_spread_report():
+    import json
+    import re
+
+    from agents.evaluate_agents import _diff, _markdown
+
+    report = json.loads((AGENTS / "tuning-report.json").read_text())
+    rerun = "run: python agents/evaluate_agents.py ... as in agents/README.md"
+    assert (AGENTS / "tuning-report.md").read_text() == _markdown(report) + "\n", rerun
+    rows = [line for line in (AGENTS / "README.md").read_text().splitlines() if line.startswith("|")]
+
+    def row_of(pattern: str, what: str) -> str:
+        found = [r for r in rows if re.search(pattern, r)]
+        assert len(found) == 1, f"agents/README.md: one table row for {what}, found {len(found)}"
+        return found[0]
+
+    def minus(text: str) -> str:
+        return text.replace("-", "\u2212")  # the README's figures use the minus sign
+
+    checked = 0
+    for g in report["groups"].values():  # a seed's row: its run first, its score, its paired difference
+        for run, score in g["per_seed"].items():
+            row = row_of(rf"^\| {re.escape(run)}[ |]", run)
+            assert f"| {score:.1f} |" in row and minus(_diff(g["paired_with_base"][run])) in row, row
+            checked += 1
+    seen = set()
+    for a in report["ablations"].values():  # an ablation's row: the run in backticks, once
+        for run, r in a["runs"].items():
+            if run in seen:
+                continue  # a run ablated against two references is paired in its row with the first
+            seen.add(run)
+            row = row_of(rf"\| `{re.escape(run)}` \|", run)
+            assert f"| {r['score']:.1f} |" in row and minus(_diff(r["vs_ref"])) in row, row
+            checked += 1
+    for name, e in report.get("parts", {}).items():
+        row = row_of(rf"\| `{re.escape(name)}` \|", name)
+        assert minus(_diff({"diff": e["mean"], "ci95": e["ci95"]})) in row, row
+        checked += 1
+    assert checked >= 6
