@@ -2,17 +2,16 @@
 
 ``python agents/evaluate_agents.py --group NAME=RUN[,RUN...] [--group ...] [--ablation
 REF=RUN[,RUN...]] [--part NAME=REF:RUN[,REF:RUN...]] [--per-stratum N] [--json PATH]
-[--markdown PATH]``. Every stratum of
-heading-v1 is rebuilt on the agents' tuning seeds (``TUNING_BASES["agents"]``: never an
-evaluation seed) and the leaderboard's own runner scores each agent (``residual:RUN``, in its
-sandbox) and each group's base on it, by the suite's rule. A group is one configuration trained
-on several seeds; its report gives, as rliable does for RL results, every seed's score, their
-mean and spread, the interquartile mean over seeds x episodes and a stratified bootstrap CI over
-seeds and episodes, and the paired difference from the base with its CI. An ablation compares
-runs that each change one part of the reference run's configuration with that run, paired
-episode by episode; a part over seeds pools such pairs, one a training seed, into the mean
-difference with a bootstrap CI over seeds and episodes. The store (``--db``) keeps every
-episode, so a rerun costs seconds.
+[--markdown PATH]``. Every stratum of heading-v1 is rebuilt on the agents' tuning seeds
+(``TUNING_BASES["agents"]``: never an evaluation seed) and the leaderboard's own runner scores
+each agent (``residual:RUN``, in its sandbox) and each group's base on it, by the suite's rule.
+A group is one configuration trained on several seeds; its report gives, as rliable does for RL
+results, every seed's score, their mean and spread, the interquartile mean over seeds x episodes
+and a stratified bootstrap CI over seeds and episodes, and the paired difference from the base
+with its CI. An ablation compares runs that each change one part of the reference run's
+configuration with that run, paired episode by episode; a part over seeds pools such pairs, one
+a training seed, into the mean difference with a bootstrap CI over seeds and episodes. The store
+(``--db``) keeps every episode, so a rerun costs seconds.
 """
 
 from __future__ import annotations
