@@ -17,6 +17,7 @@ a training seed, into the mean difference with a bootstrap CI over seeds and epi
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -37,6 +38,12 @@ def _groups(texts: list[str]) -> dict[str, list[Path]]:
     return out
 
 
+def _strata(labels: list[str]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Return each episode's stratum code and, per code, the episodes' indices."""
+    codes = np.unique(np.asarray(labels), return_inverse=True)[1]
+    return codes, [np.flatnonzero(codes == c) for c in range(codes.max() + 1)]
+
+
 def seed_spread(
     per_seed: dict[str, np.ndarray], labels: list[str], resamples: int = 4000, seed: int = 0
 ) -> dict[str, Any]:
@@ -50,8 +57,7 @@ def seed_spread(
 
     runs = list(per_seed)
     matrix = np.stack([per_seed[r] for r in runs])  # seeds x episodes
-    codes = np.unique(np.asarray(labels), return_inverse=True)[1]
-    strata = [np.flatnonzero(codes == c) for c in range(codes.max() + 1)]
+    codes, strata = _strata(labels)
 
     def score(m: np.ndarray) -> float:
         return float(100.0 * np.mean([m[:, cols].mean() for cols in strata]))
@@ -104,8 +110,7 @@ def part_effect(
     keys = list(pairs)
     ref = np.stack([pairs[k][0] for k in keys])
     run = np.stack([pairs[k][1] for k in keys])
-    codes = np.unique(np.asarray(labels), return_inverse=True)[1]
-    strata = [np.flatnonzero(codes == c) for c in range(codes.max() + 1)]
+    _, strata = _strata(labels)
 
     def score(m: np.ndarray, cols: list[np.ndarray]) -> np.ndarray:
         per_seed: np.ndarray = 100.0 * np.stack([m[:, c].mean(axis=1) for c in cols]).mean(axis=0)
@@ -208,6 +213,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     }
     sub_of = {s.name: s for s in subs}
 
+    @functools.cache  # each run is read once, however many comparisons it enters
     def entry_scores(entry: str, track: str) -> np.ndarray:
         m = rep.entry_track(suite, track, sub_of[entry], by_entry[entry])
         assert m is not None, entry
