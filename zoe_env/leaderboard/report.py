@@ -306,6 +306,14 @@ def _gap(audit_row: dict[str, Any]) -> str:
     return f"{audit_row['gap']:+.1f} [{low:+.1f}, {high:+.1f}]"
 
 
+def _sandbox(box: dict[str, Any]) -> str:
+    """Return what the sandbox enforced, after its Landlock name, as both renderers print it."""
+    return (
+        f"ABI {box.get('landlock_abi')}; filesystem {box.get('filesystem')}; network {box.get('network')}; "
+        f"signals {box.get('signals')}; limits {box.get('limits')}"
+    )
+
+
 def _completed_by(stress_row: dict[str, Any]) -> str:
     """Return which reference controllers completed a stress episode, as both renderers print it."""
     return ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in sorted(stress_row["completed"].items())) or "-"
@@ -394,8 +402,7 @@ def to_table(report: dict[str, Any]) -> str:
     if box:
         lines += [
             "",
-            f"sandbox: landlock ABI {box.get('landlock_abi')}; filesystem {box.get('filesystem')}; network "
-            f"{box.get('network')}; signals {box.get('signals')}; limits {box.get('limits')}",
+            f"sandbox: landlock {_sandbox(box)}",
         ]
     if report["stress"]:
         lines += ["", "stress list (no reference controller completes these; not scored): completed by"]
@@ -497,8 +504,7 @@ def _markdown_integrity(report: dict[str, Any]) -> list[str]:
     if box:
         out += [
             "",
-            f"**Sandbox**: Landlock ABI {box.get('landlock_abi')}; filesystem {box.get('filesystem')}; "
-            f"network {box.get('network')}; signals {box.get('signals')}; limits {box.get('limits')}.",
+            f"**Sandbox**: Landlock {_sandbox(box)}.",
         ]
     if report["stress"]:
         out += ["", "**Stress list** (no reference controller completes these; not scored):", ""]
