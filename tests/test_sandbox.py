@@ -65,7 +65,8 @@ ATTACKS = {
     "udp": "    socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b'hello', ('127.0.0.1', {udp_port}))",
     "abstract_unix": "    s = socket.socket(socket.AF_UNIX); s.connect({unix!r}); s.sendall(b'hello')",
     "memory": "    blocks = []\n    while True:\n        blocks.append(bytearray(128 * 2**20))",
-    "signal_evaluator": "    os.kill(os.getppid(), signal.SIGKILL)",
+    # the evaluator's pid is outside the policy's PID namespace; its parent there is none (0)
+    "signal_evaluator": "    os.kill({evaluator}, signal.SIGKILL)\n    os.kill(os.getppid(), signal.SIGKILL)",
 }
 
 
@@ -101,6 +102,7 @@ def _hostile(tmp_path: Path, targets: dict, attack: str, at_import: bool) -> str
         tcp_port=targets["tcp"].getsockname()[1],
         udp_port=targets["udp"].getsockname()[1],
         unix=targets["unix"],
+        evaluator=os.getpid(),
     )
     path = folder / f"{attack}_{'import' if at_import else 'predict'}.py"
     path.write_text(TEMPLATE.format(attack=code, at_import=at_import))
@@ -144,7 +146,7 @@ def test_hostile_submissions_fail_with_their_reason_and_reach_nothing(tmp_path, 
         "udp": "PermissionError",
         "abstract_unix": "PermissionError",
         "memory": "MemoryError",
-        "signal_evaluator": "PermissionError",
+        "signal_evaluator": "ProcessLookupError",
     }
     for attack, reason in reasons.items():
         row = rows[f"{attack}_{'import' if at_import else 'predict'}"]

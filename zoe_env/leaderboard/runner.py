@@ -33,8 +33,12 @@ class Limits:
 
     load: float = 120.0  # loading a submission (imports, model files)
     step: float = 2.0  # one predict() call
+    # predict() time over an episode: at most `step` plus `step_mean` a step. 0.1 s is twice the
+    # 20 Hz control period (assumed: a policy that cannot keep up at half rate cannot drive Zoe)
+    step_mean: float = 0.1
     episode: float = 900.0  # one whole episode, wall clock
-    memory: int = 4 * 2**30  # bytes of private data (RLIMIT_DATA) for the policy process
+    entry: float = 1800.0  # predict() time of one entry in one worker process, over all its tasks
+    memory: int = 4 * 2**30  # bytes of memory for the policy process (cgroup; RLIMIT_DATA too)
     sandbox: bool = True  # confine the policy process (zoe_env.leaderboard.sandbox)
 
 
@@ -87,16 +91,25 @@ def _worker_init(limits: Limits) -> None:
 
 
 class _TimedPolicy:
-    """A policy process seen through SB3's ``predict``, within the episode's wall-clock limit."""
+    """A policy process seen through SB3's ``predict``, within the episode's time limits."""
 
-    def __init__(self, process: PolicyProcess, deadline: float, limit: float) -> None:
-        self.process, self.deadline, self.limit = process, deadline, limit
+    def __init__(self, process: PolicyProcess, limits: Limits) -> None:
+        self.process, self.limits = process, limits
+        self.deadline = time.perf_counter() + limits.episode
+        self.spent_before, self.steps = process.spent, 0
 
     def predict(
         self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> Any:
         if time.perf_counter() > self.deadline:
-            raise PolicyFailure(f"timeout: the episode took longer than {self.limit:g} s")
+            raise PolicyFailure(f"timeout: the episode took longer than {self.limits.episode:g} s")
+        spent = self.process.spent - self.spent_before
+        if spent > self.limits.step + self.limits.step_mean * self.steps:
+            raise PolicyFailure(
+                f"timeout: predict() took {spent:.1f} s over {self.steps} steps, more than "
+                f"{self.limits.step:g} s + {self.limits.step_mean:g} s a step"
+            )
+        self.steps += 1
         start = bool(episode_start[0]) if episode_start is not None else False
         return self.process.act(obs, episode_start=start).astype("float32"), None
 
@@ -171,6 +184,7 @@ def run_task(task: Task, limits: Limits | None = None) -> list[EpisodeRow]:
             task.submission.files,
             limits.sandbox,
             limits.memory,
+            limits.entry,
         )
     every = max(1, round(1.0 / env.dt))  # the trace: one sample per second of simulated time
     rows = []
@@ -178,7 +192,7 @@ def run_task(task: Task, limits: Limits | None = None) -> list[EpisodeRow]:
         trace: list[float] = []
         sample = _sampler(trace, every)
         start = time.perf_counter()
-        timed = _TimedPolicy(policy, start + limits.episode, limits.episode)
+        timed = _TimedPolicy(policy, limits)
         try:
             summary = run_episode(env, timed, task.seed, reference=reference, on_step=sample)
         except PolicyFailure as err:

@@ -11,9 +11,14 @@ Linux only; pure ctypes over the kernel's own interfaces, no library:
   EPERM, and so does every syscall of another architecture (a 32-bit ``socketcall``): the policy
   opens no socket of any kind (UDP, TCP, Unix) after it starts; it keeps only its pipe to the
   evaluator, opened before.
-* **rlimits**: CPU time (``RLIMIT_CPU``) and memory (``RLIMIT_DATA``, the process's private data:
-  an address-space limit, ``RLIMIT_AS``, also counts reservations that torch makes and never
-  touches).
+* **capabilities**: every one dropped (effective, permitted, inheritable, ambient and the bounding
+  set), the securebits locked so that no exec regains them, ``PR_SET_NO_NEW_PRIVS``: a process
+  running as root keeps uid 0 but none of root's powers (no ``sethostname``, no mount, no reading
+  past a file's permissions).
+* **rlimits**: CPU time (``RLIMIT_CPU``) and private memory (``RLIMIT_DATA``: an allocation past it
+  is a ``MemoryError``, not a kill). ``RLIMIT_DATA`` does not count shared mappings: the memory
+  cgroup that :mod:`zoe_env.leaderboard.policy_host` joins does; without one (not root, no cgroup
+  v1), ``RLIMIT_AS`` stands in, which also counts address space reserved and never touched.
 
 :func:`enter` applies what the kernel supports and returns what it applied; the leaderboard's
 report prints it, so a kernel without a mechanism is stated, not hidden.
@@ -32,7 +37,26 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SandboxConfig", "enter", "probe", "read_paths"]
+__all__ = ["ETC_READ", "SandboxConfig", "enter", "probe", "read_paths"]
+
+# What of /etc a policy may read: what the dynamic loader, the C library and Python's standard
+# library open (found by tracing a residual agent's load). Not /etc itself: shadow, ssh keys and
+# the like stay unreadable even to a process that runs as uid 0.
+ETC_READ = (
+    "ld.so.cache",
+    "ld.so.conf",
+    "ld.so.conf.d",
+    "alternatives",
+    "localtime",
+    "timezone",
+    "passwd",
+    "group",
+    "nsswitch.conf",
+    "host.conf",
+    "hosts",
+    "os-release",
+    "mime.types",
+)
 
 # landlock(7): syscall numbers (the same on every architecture) and access rights
 _SYS_CREATE_RULESET, _SYS_ADD_RULE, _SYS_RESTRICT_SELF = 444, 445, 446
@@ -77,7 +101,8 @@ class SandboxConfig:
     read: tuple[str, ...]  # paths (files or folders) readable, with everything beneath them
     write_dir: str  # the one folder it may write in (its temporary directory)
     cpu_seconds: int = 3600  # RLIMIT_CPU: the process's CPU time over its whole life
-    memory_bytes: int = 4 * 2**30  # RLIMIT_DATA
+    memory_bytes: int = 4 * 2**30  # RLIMIT_DATA, and the memory cgroup's limit
+    cgroup_memory: bool = False  # a memory cgroup counts shared memory too (else RLIMIT_AS)
     enabled: bool = True
 
 
@@ -89,6 +114,7 @@ class SandboxStatus:
     filesystem: str = "not restricted"
     network: str = "not restricted"
     seccomp: str = "not applied"
+    capabilities: str = "not dropped"
     abstract_unix_sockets: str = "not restricted"
     signals: str = "not restricted"
     limits: dict[str, Any] = field(default_factory=dict)
@@ -135,21 +161,9 @@ def read_paths(extra: Iterable[str] = ()) -> tuple[str, ...]:
     paths.add(str(assets.model_dir()))
     paths.add(str(baselines_dir()))
     # the system's libraries and what they read (devices, CPU counts, locales), never /home or /root
-    paths.update(
-        (
-            "/usr",
-            "/lib",
-            "/lib64",
-            "/bin",
-            "/etc",
-            "/proc",
-            "/sys",
-            "/dev/null",
-            "/dev/urandom",
-            "/dev/random",
-            "/dev/zero",
-        )
-    )
+    paths.update(("/usr", "/lib", "/lib64", "/bin", "/proc", "/sys"))
+    paths.update(f"/dev/{name}" for name in ("null", "urandom", "random", "zero"))
+    paths.update(f"/etc/{name}" for name in ETC_READ)
     paths.update(extra)
     return tuple(sorted(p for p in paths if os.path.exists(p)))
 
@@ -250,6 +264,34 @@ def _seccomp(status: SandboxStatus) -> None:
         status.abstract_unix_sockets = "seccomp: no socket can be made"
 
 
+_PR_CAPBSET_DROP, _PR_SET_SECUREBITS, _PR_CAP_AMBIENT, _PR_CAP_AMBIENT_CLEAR_ALL = 24, 28, 47, 4
+# SECBIT_NOROOT, SECBIT_NO_SETUID_FIXUP, SECBIT_KEEP_CAPS off, SECBIT_NO_CAP_AMBIENT_RAISE, each locked
+_SECUREBITS = 0x01 | 0x02 | 0x04 | 0x08 | 0x20 | 0x40 | 0x80
+_CAPABILITY_VERSION_3 = 0x20080522
+
+
+def _drop_capabilities(status: SandboxStatus) -> None:
+    libc = _libc()
+    try:
+        last = int(Path("/proc/sys/kernel/cap_last_cap").read_text())
+    except (OSError, ValueError):
+        last = 63
+    libc.prctl(_PR_CAP_AMBIENT, _PR_CAP_AMBIENT_CLEAR_ALL, 0, 0, 0)
+    has_setpcap = libc.prctl(_PR_CAPBSET_DROP, 8, 0, 0, 0) == 0  # CAP_SETPCAP is 8: drop it last
+    if has_setpcap:
+        for cap in range(last + 1):
+            libc.prctl(_PR_CAPBSET_DROP, cap, 0, 0, 0)
+    libc.prctl(_PR_SET_SECUREBITS, _SECUREBITS, 0, 0, 0)  # fails without CAP_SETPCAP: nothing to lock
+    header = struct.pack("<Ii", _CAPABILITY_VERSION_3, 0)
+    data = bytes(24)  # two {effective, permitted, inheritable} sets of 32 bits: all empty
+    if libc.capset(ctypes.c_char_p(header), ctypes.c_char_p(data)) != 0:
+        raise OSError(ctypes.get_errno(), "capset failed")
+    effective = Path("/proc/self/status").read_text().split("CapEff:")[1].split()[0]
+    if int(effective, 16) != 0:
+        raise OSError(0, f"capabilities remain after capset: {effective}")
+    status.capabilities = "all dropped (bounding set too" + ("" if has_setpcap else ": already empty") + ")"
+
+
 def enter(config: SandboxConfig) -> SandboxStatus:
     """Confine the calling process (and every process it starts) by ``config``; return what applied."""
     status = SandboxStatus()
@@ -262,14 +304,18 @@ def enter(config: SandboxConfig) -> SandboxStatus:
     resource.setrlimit(resource.RLIMIT_CPU, (config.cpu_seconds, config.cpu_seconds))
     resource.setrlimit(resource.RLIMIT_DATA, (config.memory_bytes, config.memory_bytes))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    mechanism = "RLIMIT_CPU, RLIMIT_DATA, " + ("memory cgroup" if config.cgroup_memory else "RLIMIT_AS")
+    if not config.cgroup_memory:
+        resource.setrlimit(resource.RLIMIT_AS, (config.memory_bytes, config.memory_bytes))
     status.limits = {
         "cpu_seconds": config.cpu_seconds,
         "memory_bytes": config.memory_bytes,
-        "mechanism": "RLIMIT_CPU, RLIMIT_DATA",
+        "mechanism": mechanism,
     }
     if sys.platform != "linux":
         status.problems.append(f"{sys.platform}: no Landlock or seccomp; rlimits only")
         return status
+    _drop_capabilities(status)
     abi = landlock_abi()
     if abi > 0:
         _landlock(config, abi, status)
@@ -290,8 +336,10 @@ def probe() -> dict[str, Any]:
         "seccomp": platform.machine() in _ARCH and sys.platform == "linux",
         "abstract_unix_sockets": "landlock scope" if abi >= 6 else "seccomp",
         "signals": "landlock scope" if abi >= 6 else "not restricted",
+        "capabilities": "all dropped" if sys.platform == "linux" else "not dropped",
         "limits": {
-            "mechanism": "RLIMIT_CPU, RLIMIT_DATA",
+            "mechanism": "RLIMIT_CPU, RLIMIT_DATA, "
+            + ("memory cgroup" if os.access("/sys/fs/cgroup/memory", os.W_OK) else "RLIMIT_AS"),
             "cpu_seconds": SandboxConfig((), "").cpu_seconds,
             "memory_bytes": SandboxConfig((), "").memory_bytes,
         },

@@ -23,16 +23,23 @@ from __future__ import annotations
 import ast
 import contextlib
 import hashlib
-import importlib
 import importlib.util
-import multiprocessing as mp
-import traceback
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+import uuid
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from zoe_env.residual import NORMALIZATION_FILE
 
 __all__ = ["PolicyFailure", "PolicyProcess", "Submission", "package_hash", "parse_submission"]
 
@@ -197,9 +204,6 @@ def parse_submission(spec: str) -> Submission:
     return Submission(name, loader, digest[:16], tracks, feedforward_only, (str(origin),))
 
 
-NORMALIZATION_FILE = "vecnormalize.pkl"  # agents/train_residual.py saves it beside each model
-
-
 def _parse_residual(spec: str, base: str) -> Submission:
     """Return the submission of ``residual:NAME`` (a shipped agent) or ``residual:PATH`` (its folder)."""
     from zoe_env.leaderboard.entries import baselines_dir
@@ -226,109 +230,67 @@ def _model_bytes(path: Path) -> bytes:
     return path.read_bytes() + (stats.read_bytes() if stats.is_file() else b"")
 
 
-class NormalizedModel:
-    """An SB3 model that normalises each observation with its frozen ``VecNormalize`` statistics."""
-
-    def __init__(self, model: Any, stats: Any) -> None:
-        self.model, self.stats = model, stats
-        self.observation_space = model.observation_space
-
-    def predict(
-        self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
-    ) -> Any:
-        normalized = self.stats.normalize_obs(np.asarray(obs, dtype=np.float64))
-        return self.model.predict(normalized, state, episode_start, deterministic)
+CGROUP_ROOTS = {"memory": Path("/sys/fs/cgroup/memory"), "pids": Path("/sys/fs/cgroup/pids")}
+PRIVATE_FOLDER_BYTES = 256 * 2**20  # the policy's tmpfs private folder (counted in its memory too)
+MAX_PROCESSES = 64  # tasks in the policy's pids cgroup: a fork bomb stops there
+MAX_OBSERVATION = 64  # float64 values in one observation (the tracks have 18 at most)
 
 
-def _load_sb3(algo: str, path: str) -> Any:
-    import pickle
-
-    import stable_baselines3
-
-    cls = getattr(stable_baselines3, algo, None)
-    if cls is None:
-        raise ValueError(f"stable_baselines3 has no algorithm {algo!r}")
-    model = cls.load(path, device="cpu")
-    stats_path = Path(path).with_name(NORMALIZATION_FILE)
-    if not stats_path.is_file():
-        return model
-    with stats_path.open("rb") as f:
-        stats = pickle.load(f)  # a VecNormalize without its env; SB3's own format (VecNormalize.save)
-    if stats.obs_rms.mean.shape != model.observation_space.shape:
-        raise ValueError(
-            f"{stats_path} normalises observations of shape {stats.obs_rms.mean.shape}, "
-            f"but the model {path} takes {model.observation_space.shape}"
-        )
-    stats.training = False
-    return NormalizedModel(model, stats)
-
-
-def _load_policy(spec: str, track: str) -> Any:
-    from zoe_env import interface
-
-    if spec.startswith("sb3:"):
-        _, algo, path, _track = spec.split(":")
-        return _load_sb3(algo, path)
-    if spec.startswith("residual:"):
-        from zoe_env.residual import ResidualPolicy
-
-        return ResidualPolicy.load(spec.split(":", 1)[1])
-    if spec.endswith(".py"):
-        module_spec = importlib.util.spec_from_file_location("zoe_submission", spec)
-        if module_spec is None or module_spec.loader is None:
-            raise ValueError(f"cannot load {spec}")
-        module = importlib.util.module_from_spec(module_spec)
-        module_spec.loader.exec_module(module)
-    else:
-        module = importlib.import_module(spec)
-    factory = getattr(module, "make_policy", None)
-    if factory is None:
-        raise ValueError(f"{spec} defines no make_policy(observation_space, action_space)")
-    return factory(interface.observation_space(track), interface.action_space())
-
-
-def _serve(spec: str, track: str, conn: Connection, confinement: Any) -> None:
-    """Run in the policy process: enter the sandbox, load the submission, then answer observations."""
-    from zoe_env.leaderboard import sandbox
-
-    try:
-        status = sandbox.enter(confinement).as_dict()
-    except BaseException as err:  # a sandbox that cannot be entered: nothing of the submission runs
-        conn.send(("error", f"the sandbox could not be entered: {type(err).__name__}: {err}"))
-        return
-    try:
-        policy = _load_policy(spec, track)
-    except BaseException as err:  # report anything, including SystemExit from a submission
-        conn.send(("error", f"loading failed: {type(err).__name__}: {err}"))
-        return
-    conn.send(("ready", status))
-    state: Any = None
-    while True:
+def _cgroups(memory_bytes: int) -> list[Path]:
+    """Make the policy's memory and pids cgroups (cgroup v1, as root); return those made."""
+    made = []
+    name = f"zoe-policy-{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    for kind, root in CGROUP_ROOTS.items():
+        if not os.access(root, os.W_OK):
+            continue
+        path = root / name
         try:
-            message = conn.recv()
-        except EOFError:
-            return
-        if message[0] == "stop":
-            return
-        _, obs, episode_start = message
-        try:
-            if episode_start:
-                state = None
-            action, state = policy.predict(
-                obs, state=state, episode_start=np.array([episode_start]), deterministic=True
-            )
-            conn.send(("action", np.asarray(action)))
-        except BaseException as err:
-            tb = traceback.format_exception_only(type(err), err)[-1].strip()
-            conn.send(("error", f"predict raised {tb}"))
+            path.mkdir()
+            if kind == "memory":
+                (path / "memory.limit_in_bytes").write_text(str(memory_bytes))
+                swap = path / "memory.memsw.limit_in_bytes"
+                if swap.exists():
+                    swap.write_text(str(memory_bytes))
+            else:
+                (path / "pids.max").write_text(str(MAX_PROCESSES))
+        except OSError:
+            with contextlib.suppress(OSError):
+                path.rmdir()
+            continue
+        made.append(path)
+    return made
+
+
+def _remove_cgroups(paths: list[Path]) -> None:
+    for path in paths:
+        for _ in range(50):  # the kernel empties a cgroup a moment after its last task dies
+            try:
+                path.rmdir()
+                break
+            except FileNotFoundError:
+                break
+            except OSError:
+                time.sleep(0.02)
+
+
+def _out_of_memory(paths: list[Path]) -> bool:
+    for path in paths:
+        failcnt = path / "memory.failcnt"
+        with contextlib.suppress(OSError, ValueError):
+            if failcnt.exists() and int(failcnt.read_text()) > 0:
+                return True
+    return False
 
 
 class PolicyProcess:
-    """A submitted policy in its own spawned, sandboxed process, with time limits on every call.
+    """A submitted policy in its own sandboxed process, with time limits on every call.
 
     ``track`` is the observation track the policy is made for and fed; ``files`` are the
-    submission's own files, which it may read beside the Python installation and ``zoe_env``
-    (:mod:`zoe_env.leaderboard.sandbox`); ``sandbox=False`` runs it unconfined (trusted code only).
+    submission's own files, which it may read beside the Python installation and ``zoe_env``;
+    ``sandbox=False`` runs it unconfined (trusted code only; the channel is the same).
+    The process inherits nothing of the evaluator's (:mod:`zoe_env.leaderboard.policy_host`);
+    every reply is parsed from its fixed format, never unpickled. ``budget`` caps the seconds
+    its ``predict`` calls may take in all (the entry's time over every episode of this process).
     """
 
     def __init__(
@@ -340,6 +302,7 @@ class PolicyProcess:
         files: tuple[str, ...] = (),
         sandbox: bool = True,
         memory_bytes: int = 4 * 2**30,
+        budget: float = float("inf"),
     ) -> None:
         self.spec = spec
         self.track = track
@@ -349,80 +312,168 @@ class PolicyProcess:
         self.sandbox_status: dict[str, Any] | None = None
         self.load_timeout = load_timeout
         self.step_timeout = step_timeout
-        self._proc: Any = None
+        self.budget = budget
+        self.spent = 0.0  # seconds its predict() calls took, over every start
+        self._proc: subprocess.Popen[bytes] | None = None
         self._conn: Connection | None = None
+        self._write_dir: str | None = None
+        self._cgroups: list[Path] = []
 
     def start(self) -> None:
         """Start the process and wait until the submission has loaded."""
-        import tempfile
+        from zoe_env import interface
+        from zoe_env.leaderboard import policy_host, sandbox
 
-        from zoe_env.leaderboard import sandbox
-
+        if self.spent > self.budget:
+            raise PolicyFailure(f"timeout: the entry's time budget of {self.budget:g} s is spent")
         own = self.files or ((self.spec,) if self.spec.endswith(".py") else ())
+        self._write_dir = tempfile.mkdtemp(prefix="zoe-policy-")
         confinement = sandbox.SandboxConfig(
             read=sandbox.read_paths(own),
-            write_dir=tempfile.mkdtemp(prefix="zoe-policy-"),
+            write_dir=self._write_dir,
             memory_bytes=self.memory_bytes,
             enabled=self.sandbox,
         )
-        ctx = mp.get_context("spawn")  # a fresh interpreter: nothing of the evaluator is inherited
-        parent, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(self.spec, self.track, child, confinement), daemon=True)
-        self._proc.start()
-        child.close()
-        self._conn = parent
+        self._cgroups = _cgroups(self.memory_bytes) if self.sandbox else []
+        config = {
+            "spec": self.spec,
+            "track": self.track,
+            "n_obs": int(interface.observation_space(self.track).shape[0]),
+            "sandbox": {
+                "read": list(confinement.read),
+                "write_dir": confinement.write_dir,
+                "cpu_seconds": confinement.cpu_seconds,
+                "memory_bytes": confinement.memory_bytes,
+                "cgroup_memory": any(p.parent == CGROUP_ROOTS["memory"] for p in self._cgroups),
+                "enabled": confinement.enabled,
+            },
+            "cgroups": [str(p) for p in self._cgroups],
+            "tmpfs_bytes": PRIVATE_FOLDER_BYTES,
+            "sys_path": [os.path.abspath(p) for p in __import__("sys").path if p],
+        }
+        env = {k: os.environ[k] for k in policy_host.PASSED_ENV if k in os.environ}
+        env.update(HOME=self._write_dir, TMPDIR=self._write_dir, PATH="/usr/bin:/bin")
+        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            self._proc = subprocess.Popen(
+                policy_host.command(child.fileno()),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                pass_fds=(child.fileno(),),
+                close_fds=True,
+                start_new_session=True,  # no controlling terminal; its own process group
+                env=env,
+                cwd=self._write_dir,
+            )
+        finally:
+            child.close()
+        self._conn = Connection(parent.detach())
+        import json
+
+        self._conn.send_bytes(b"C" + json.dumps(config).encode("utf-8"))
         kind, payload = self._receive(self.load_timeout, "loading")
+        if kind == "status":
+            self.sandbox_status = payload
+            kind, payload = self._receive(self.load_timeout, "loading")
         if kind != "ready":
             self.close()
-            raise PolicyFailure(str(payload))
-        self.sandbox_status = payload
+            raise PolicyFailure(str(payload) if kind == "error" else f"loading: an unexpected {kind} message")
+
+    def _died(self) -> PolicyFailure:
+        code = None
+        if self._proc is not None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                code = self._proc.wait(timeout=1.0)
+        oom = _out_of_memory(self._cgroups)
+        self.close()
+        if oom:
+            return PolicyFailure(
+                f"the policy process was killed: out of memory (its limit is {self.memory_bytes} bytes, "
+                "shared memory and its private folder included)"
+            )
+        return PolicyFailure(f"the policy process died (exit code {code})")
 
     def _receive(self, timeout: float, what: str) -> tuple[str, Any]:
+        from zoe_env.leaderboard.policy_host import MAX_MESSAGE, ProtocolError, parse_reply
+
         assert self._conn is not None
-        if not self._conn.poll(timeout):
+        try:
+            ready = self._conn.poll(timeout)
+        except (EOFError, OSError):
+            raise self._died() from None
+        if not ready:
             self.close()
             raise PolicyFailure(f"timeout: {what} took longer than {timeout:g} s")
         try:
-            message: tuple[str, Any] = self._conn.recv()
-        except (EOFError, OSError):
-            code = self._proc.exitcode if self._proc is not None else None
+            frame = self._conn.recv_bytes(MAX_MESSAGE)
+        except (EOFError, ConnectionError):
+            raise self._died() from None
+        except OSError:  # multiprocessing's "bad message length": over MAX_MESSAGE
             self.close()
-            raise PolicyFailure(f"the policy process died (exit code {code})") from None
-        return message
+            raise PolicyFailure(f"sent a message over {MAX_MESSAGE} bytes") from None
+        try:
+            return parse_reply(frame)
+        except ProtocolError as err:
+            self.close()
+            raise PolicyFailure(f"sent {err}") from None
 
     def act(self, obs: np.ndarray, episode_start: bool) -> np.ndarray:
-        """Return the policy's action for ``obs``, validated: shape (4,), finite."""
-        if self._proc is None or not self._proc.is_alive():
+        """Return the policy's action for ``obs``, validated: shape (4,), finite as float32."""
+        from zoe_env.leaderboard.policy_host import encode_observation
+
+        if self.spent > self.budget:
+            self.close()
+            raise PolicyFailure(f"timeout: the entry's time budget of {self.budget:g} s is spent")
+        if self._proc is None or self._proc.poll() is not None:
             self.start()
         assert self._conn is not None
+        started = time.perf_counter()
         try:
-            self._conn.send(("act", obs, bool(episode_start)))
-        except (BrokenPipeError, OSError):
-            self.close()
-            raise PolicyFailure("the policy process died") from None
-        kind, payload = self._receive(self.step_timeout, "one predict() call")
+            self._conn.send_bytes(encode_observation(obs, episode_start))
+        except OSError:
+            raise self._died() from None
+        try:
+            kind, payload = self._receive(self.step_timeout, "one predict() call")
+        finally:
+            self.spent += time.perf_counter() - started
+        if kind == "error":
+            raise PolicyFailure(payload)
         if kind != "action":
-            raise PolicyFailure(str(payload))
-        try:
-            action = np.asarray(payload, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise PolicyFailure(f"returned a non-numeric action {payload!r}") from None
-        if action.shape != (4,):
-            raise PolicyFailure(f"returned an action of shape {action.shape}, expected (4,)")
+            self.close()
+            raise PolicyFailure(f"sent a {kind} message instead of an action")
+        action: np.ndarray = payload
         if not np.all(np.isfinite(action)):
             raise PolicyFailure(f"returned a non-finite action {action.tolist()}")
+        with np.errstate(over="ignore"):
+            single = action.astype(np.float32)
+        if not np.all(np.isfinite(single)):
+            raise PolicyFailure(
+                f"returned an action {action.tolist()} that is not finite in float32 "
+                "(the wheel rates are float32, in [-1, 1])"
+            )
         return action
 
     def close(self) -> None:
-        """Stop the process (kill it if it does not stop at once)."""
+        """Stop the process and everything it started; remove its private folder and cgroups."""
         if self._conn is not None:
-            with contextlib.suppress(BrokenPipeError, OSError):
-                self._conn.send(("stop",))
+            with contextlib.suppress(OSError):
+                self._conn.send_bytes(b"S")
             self._conn.close()
             self._conn = None
         if self._proc is not None:
-            self._proc.join(timeout=1.0)
-            if self._proc.is_alive():
-                self._proc.kill()
-                self._proc.join()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._proc.wait(timeout=1.0)
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self._proc.pid, signal.SIGKILL)  # its process group: whatever it forked
+            with contextlib.suppress(ProcessLookupError, PermissionError, OSError):
+                for path in self._cgroups:  # and whatever left the group but not the cgroup
+                    for pid in (path / "cgroup.procs").read_text().split():
+                        os.kill(int(pid), signal.SIGKILL)
+            self._proc.wait()
             self._proc = None
+        _remove_cgroups(self._cgroups)
+        self._cgroups = []
+        if self._write_dir is not None:
+            shutil.rmtree(self._write_dir, ignore_errors=True)
+            self._write_dir = None

@@ -1,0 +1,371 @@
+"""The policy process: a fresh interpreter that confines itself, loads one submission and answers.
+
+The evaluator starts it with :func:`command` (``subprocess``, never ``multiprocessing``): no
+controlling terminal (its own session), standard streams on ``/dev/null``, no file descriptor but
+its channel, an environment of :data:`PASSED_ENV` alone. Before the submission's first line runs,
+the process (trusted code so far)
+
+1. joins the memory and pids cgroups the evaluator made for it (shared memory and tmpfs pages
+   count there, unlike ``RLIMIT_DATA``);
+2. enters new mount, PID, network, UTS and IPC namespaces and forks: the child is PID 1 of its
+   namespace, so every process the submission forks dies with it, and the ``/proc`` mounted there
+   shows no process outside; its private folder is a size-limited tmpfs;
+3. enters :func:`zoe_env.leaderboard.sandbox.enter` (rlimits, every capability dropped, Landlock,
+   seccomp), reports what applied, and only then imports the submission.
+
+The channel is a Unix stream socket framed by :class:`multiprocessing.connection.Connection`'s
+``send_bytes``/``recv_bytes`` (never ``send``/``recv``: nothing is pickled in either direction),
+each frame one message of the fixed binary format below. The evaluator reads a frame only up to
+:data:`MAX_MESSAGE` bytes and parses it with :func:`parse_reply`.
+
+=========  ==============================  ===========================================
+direction  message                         bytes
+=========  ==============================  ===========================================
+to host    configuration                   ``C`` + UTF-8 JSON (from the evaluator only)
+to host    observation                     ``O`` + u8 episode start + n x float64 (LE)
+to host    stop                            ``S``
+to parent  what the sandbox applied        ``T`` + UTF-8 JSON (before the submission loads)
+to parent  loaded                          ``R``
+to parent  action                          ``A`` + 4 x float64 (LE): exactly 33 bytes
+to parent  error                           ``E`` + UTF-8 reason, at most :data:`MAX_REASON`
+=========  ==============================  ===========================================
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import re
+import struct
+import sys
+import traceback
+import unicodedata
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "MAX_MESSAGE",
+    "MAX_REASON",
+    "PASSED_ENV",
+    "NormalizedModel",
+    "ProtocolError",
+    "clean_reason",
+    "command",
+    "encode_observation",
+    "load_policy",
+    "main",
+    "parse_reply",
+]
+
+MAX_MESSAGE = 16 * 1024  # bytes: the largest frame the evaluator reads; a larger one is a policy error
+MAX_REASON = 1024  # bytes of an error's reason (UTF-8), cut by the host; the parent cuts again
+ACTION_SIZE = 4
+# What the policy's environment holds, taken from the evaluator's where set: thread counts and the
+# numerical libraries' processor settings (results can depend on them), the locale. Nothing else
+# (no token, no path of the evaluator's) reaches a submission.
+PASSED_ENV = (
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "OPENBLAS_CORETYPE",
+    "OPENBLAS_L2_SIZE",
+    "PYTHONHASHSEED",
+    "LANG",
+    "LC_ALL",
+)
+
+_ANSI = re.compile(r"\x1b(\[[0-?]*[ -/]*[@-~]|\][^\x07\x1b]*(\x07|\x1b\\)?|[@-Z\\-_])")
+
+
+class ProtocolError(RuntimeError):
+    """A frame from the policy process that is not one of the messages it may send."""
+
+
+def clean_reason(raw: bytes | str, limit: int = 500) -> str:
+    """Return ``raw`` as one printable line: escape sequences and control characters removed, cut."""
+    text = raw.decode("utf-8", errors="replace") if isinstance(raw, bytes) else raw
+    text = _ANSI.sub("", text)
+    text = "".join(
+        " " if ch in "\t\n\r" else ch for ch in text if ch in "\t\n\r" or unicodedata.category(ch)[0] != "C"
+    )
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def encode_observation(obs: np.ndarray, episode_start: bool) -> bytes:
+    """Return the frame of one observation."""
+    values = np.ascontiguousarray(obs, dtype="<f8").ravel()
+    return b"O" + struct.pack("<B", bool(episode_start)) + values.tobytes()
+
+
+def parse_reply(frame: bytes) -> tuple[str, Any]:
+    """Return (kind, payload) of a frame from the policy process; raise ProtocolError otherwise.
+
+    ``action``: a float64 array of shape (4,), any values (the caller validates them); ``error``:
+    a cleaned reason; ``status``: a dict; ``ready``: None.
+    """
+    if not frame:
+        raise ProtocolError("an empty message")
+    kind, body = frame[:1], frame[1:]
+    if kind == b"A":
+        if len(body) != 8 * ACTION_SIZE:
+            raise ProtocolError(f"an action message of {len(body)} bytes, expected {8 * ACTION_SIZE}")
+        return "action", np.frombuffer(body, dtype="<f8").astype(np.float64)
+    if kind == b"E":
+        return "error", clean_reason(body[: MAX_REASON + 4])
+    if kind == b"R" and not body:
+        return "ready", None
+    if kind == b"T":
+        try:
+            status = json.loads(body.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError):
+            raise ProtocolError("a sandbox status that is not JSON") from None
+        if not isinstance(status, dict):
+            raise ProtocolError("a sandbox status that is not an object")
+        return "status", status
+    raise ProtocolError(f"an unknown message (kind byte {frame[:1]!r}, {len(frame)} bytes)")
+
+
+def command(fd: int) -> list[str]:
+    """Return the command line that starts the host on channel ``fd``."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    code = (
+        f"import sys; sys.path.insert(0, {root!r}); "
+        "from zoe_env.leaderboard.policy_host import main; main(int(sys.argv[1]))"
+    )
+    # -I: no PYTHONPATH, no user site, no current folder on the path; -S is not used, so the
+    # installation's site-packages (and an editable install's finder) stay importable.
+    return [sys.executable, "-I", "-c", code, str(fd)]
+
+
+# -- the host side: trusted until the submission loads ------------------------------------------
+
+_CLONE_NEWNS, _CLONE_NEWUTS, _CLONE_NEWIPC = 0x00020000, 0x04000000, 0x08000000
+_CLONE_NEWUSER, _CLONE_NEWPID, _CLONE_NEWNET = 0x10000000, 0x20000000, 0x40000000
+_MS_NOSUID, _MS_NODEV, _MS_NOEXEC, _MS_REC, _MS_PRIVATE = 2, 4, 8, 0x4000, 1 << 18
+
+
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(None, use_errno=True)
+
+
+def _check(result: int, what: str) -> None:
+    if result != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, f"{what}: {os.strerror(err)}")
+
+
+def _mount(source: str, target: str, fstype: str | None, flags: int, data: str | None = None) -> None:
+    libc = _libc()
+    _check(
+        libc.mount(
+            source.encode(),
+            target.encode(),
+            None if fstype is None else fstype.encode(),
+            ctypes.c_ulong(flags),
+            None if data is None else data.encode(),
+        ),
+        f"mount {fstype or source} on {target}",
+    )
+
+
+def _join_cgroups(paths: list[str]) -> str:
+    for path in paths:
+        with open(os.path.join(path, "cgroup.procs"), "w") as fh:
+            fh.write(str(os.getpid()))
+    return ", ".join(os.path.basename(os.path.dirname(p)) for p in paths)
+
+
+def _unshare(status: dict[str, Any]) -> bool:
+    """Enter new namespaces; return True if a PID namespace was made (then the caller forks)."""
+    libc = _libc()
+    flags = _CLONE_NEWNS | _CLONE_NEWPID | _CLONE_NEWNET | _CLONE_NEWUTS | _CLONE_NEWIPC
+    if libc.unshare(ctypes.c_int(flags)) == 0:
+        status["namespaces"] = "mount, pid, network, uts, ipc"
+        return True
+    first = ctypes.get_errno()
+    uid, gid = os.getuid(), os.getgid()  # not root: an unprivileged user namespace, if allowed
+    if libc.unshare(ctypes.c_int(flags | _CLONE_NEWUSER)) == 0:
+        for name, text in (("setgroups", "deny"), ("uid_map", f"0 {uid} 1"), ("gid_map", f"0 {gid} 1")):
+            with open(f"/proc/self/{name}", "w") as fh:
+                fh.write(text)
+        status["namespaces"] = "user, mount, pid, network, uts, ipc"
+        return True
+    status["namespaces"] = "none"
+    status.setdefault("problems", []).append(f"namespaces: unshare refused ({os.strerror(first)})")
+    return False
+
+
+def _inside_namespaces(write_dir: str, tmpfs_bytes: int, status: dict[str, Any]) -> None:
+    """As PID 1 of the new namespaces: private mounts, a /proc of its own, a tmpfs private folder."""
+    _mount("none", "/", None, _MS_REC | _MS_PRIVATE)
+    _mount("proc", "/proc", "proc", _MS_NOSUID | _MS_NODEV | _MS_NOEXEC)
+    _mount("tmpfs", write_dir, "tmpfs", _MS_NOSUID | _MS_NODEV, f"size={tmpfs_bytes},mode=0700")
+    status["proc"] = "its own: no process outside the sandbox is visible"
+    status["private_folder"] = f"tmpfs of {tmpfs_bytes} bytes, gone with the process"
+
+
+def _isolate(config: dict[str, Any], conn: Connection, status: dict[str, Any]) -> None:
+    """Join the cgroups, enter the namespaces; in the intermediate process, wait and exit."""
+    if config.get("cgroups"):
+        status["cgroups"] = _join_cgroups(list(config["cgroups"]))
+    if not _unshare(status):
+        return
+    pid = os.fork()
+    if pid != 0:  # the intermediate: it keeps nothing of the submission's and only waits
+        conn.close()
+        _, wait_status = os.waitpid(pid, 0)
+        os._exit(os.waitstatus_to_exitcode(wait_status) & 0xFF)
+    try:
+        _inside_namespaces(config["sandbox"]["write_dir"], int(config["tmpfs_bytes"]), status)
+    except OSError as err:
+        status.setdefault("problems", []).append(f"mounts: {err}")
+
+
+class _BadAction(ValueError):
+    """An action the evaluator could not apply: the policy's fault, with what was wrong."""
+
+
+def _error_frame(reason: str) -> bytes:
+    return b"E" + clean_reason(reason, MAX_REASON).encode("utf-8")[:MAX_REASON]
+
+
+def _action_frame(action: Any) -> bytes:
+    """Return the frame of a policy's action; raise _BadAction naming what is wrong with it."""
+    try:
+        values = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as err:
+        raise _BadAction(f"returned a non-numeric action ({type(action).__name__}: {err})") from None
+    if values.shape != (ACTION_SIZE,):
+        raise _BadAction(f"returned an action of shape {values.shape}, expected ({ACTION_SIZE},)")
+    return b"A" + values.astype("<f8").tobytes()
+
+
+def _serve(conn: Connection, policy: Any, n_obs: int) -> None:
+    state: Any = None
+    expected = 2 + 8 * n_obs
+    while True:
+        try:
+            frame = conn.recv_bytes()
+        except (EOFError, OSError):
+            return
+        if frame[:1] != b"O" or len(frame) != expected:  # a stop, or nothing the evaluator sends
+            return
+        episode_start = bool(frame[1])
+        obs = np.frombuffer(frame[2:], dtype="<f8").astype(np.float64)
+        try:
+            if episode_start:
+                state = None
+            action, state = policy.predict(
+                obs, state=state, episode_start=np.array([episode_start]), deterministic=True
+            )
+            reply = _action_frame(action)
+        except _BadAction as err:
+            reply = _error_frame(str(err))
+        except BaseException as err:  # the policy's fault, whatever it raised
+            reply = _error_frame("predict raised " + traceback.format_exception_only(type(err), err)[-1])
+        conn.send_bytes(reply)
+
+
+class NormalizedModel:
+    """An SB3 model that normalises each observation with its frozen ``VecNormalize`` statistics."""
+
+    def __init__(self, model: Any, stats: Any) -> None:
+        self.model, self.stats = model, stats
+        self.observation_space = model.observation_space
+
+    def predict(
+        self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> Any:
+        normalized = self.stats.normalize_obs(np.asarray(obs, dtype=np.float64))
+        return self.model.predict(normalized, state, episode_start, deterministic)
+
+
+def _load_sb3(algo: str, path: str) -> Any:
+    import pickle
+    from pathlib import Path
+
+    import stable_baselines3
+
+    from zoe_env.residual import NORMALIZATION_FILE
+
+    cls = getattr(stable_baselines3, algo, None)
+    if cls is None:
+        raise ValueError(f"stable_baselines3 has no algorithm {algo!r}")
+    model = cls.load(path, device="cpu")
+    stats_path = Path(path).with_name(NORMALIZATION_FILE)
+    if not stats_path.is_file():
+        return model
+    with stats_path.open("rb") as f:
+        # a VecNormalize without its env, SB3's own format: unpickled here, inside the sandbox,
+        # by the submission's own process (it is the submission's code)
+        stats = pickle.load(f)
+    if stats.obs_rms.mean.shape != model.observation_space.shape:
+        raise ValueError(
+            f"{stats_path} normalises observations of shape {stats.obs_rms.mean.shape}, "
+            f"but the model {path} takes {model.observation_space.shape}"
+        )
+    stats.training = False
+    return NormalizedModel(model, stats)
+
+
+def load_policy(spec: str, track: str) -> Any:
+    """Load the policy of a parsed submission's ``spec`` for ``track`` (in the sandbox: untrusted)."""
+    import importlib
+    import importlib.util
+
+    from zoe_env import interface
+
+    if spec.startswith("sb3:"):
+        _, algo, path, _track = spec.split(":")
+        return _load_sb3(algo, path)
+    if spec.startswith("residual:"):
+        from zoe_env.residual import ResidualPolicy
+
+        return ResidualPolicy.load(spec.split(":", 1)[1])
+    if spec.endswith(".py"):
+        module_spec = importlib.util.spec_from_file_location("zoe_submission", spec)
+        if module_spec is None or module_spec.loader is None:
+            raise ValueError(f"cannot load {spec}")
+        module = importlib.util.module_from_spec(module_spec)
+        module_spec.loader.exec_module(module)
+    else:
+        module = importlib.import_module(spec)
+    factory = getattr(module, "make_policy", None)
+    if factory is None:
+        raise ValueError(f"{spec} defines no make_policy(observation_space, action_space)")
+    return factory(interface.observation_space(track), interface.action_space())
+
+
+def main(fd: int) -> None:
+    """Run the policy process on channel ``fd``: confine, report, load, then answer observations."""
+    from zoe_env.leaderboard import sandbox
+
+    conn = Connection(fd)
+    frame = conn.recv_bytes(1 << 20)
+    if frame[:1] != b"C":
+        raise SystemExit("policy host: the first message must be the configuration")
+    config = json.loads(frame[1:].decode("utf-8"))
+    sys.path[:] = [p for p in config["sys_path"] if p] + [p for p in sys.path if p not in config["sys_path"]]
+    status: dict[str, Any] = {}
+    confinement = sandbox.SandboxConfig(**config["sandbox"])
+    try:
+        if confinement.enabled:
+            _isolate(config, conn, status)
+        applied = sandbox.enter(confinement).as_dict()
+    except BaseException as err:  # a sandbox that cannot be entered: nothing of the submission runs
+        conn.send_bytes(_error_frame(f"the sandbox could not be entered: {type(err).__name__}: {err}"))
+        return
+    applied["problems"] = status.pop("problems", []) + applied.get("problems", [])
+    applied.update(status)
+    conn.send_bytes(b"T" + json.dumps(applied, sort_keys=True).encode("utf-8"))
+    try:
+        policy = load_policy(config["spec"], config["track"])
+    except BaseException as err:  # anything, including SystemExit from a submission
+        conn.send_bytes(_error_frame(f"loading failed: {type(err).__name__}: {err}"))
+        return
+    conn.send_bytes(b"R")
+    _serve(conn, policy, int(config["n_obs"]))
