@@ -208,16 +208,39 @@ def _inside_namespaces(write_dir: str, tmpfs_bytes: int, status: dict[str, Any])
     status["private_folder"] = f"tmpfs of {tmpfs_bytes} bytes, gone with the process"
 
 
+def _clean_up(config: dict[str, Any], evaluator: int) -> None:
+    """Remove the private folder; if the evaluator is gone, leave and remove the cgroups too.
+
+    A living evaluator removes the cgroups itself, after it has read why its policy died.
+    """
+    import shutil
+
+    write_dir = config["sandbox"]["write_dir"]
+    _libc().umount2(write_dir.encode(), ctypes.c_int(2))  # MNT_DETACH: the tmpfs goes
+    shutil.rmtree(write_dir, ignore_errors=True)
+    if os.getppid() == evaluator:
+        return
+    for path in config.get("cgroups") or ():
+        try:
+            with open(os.path.join(os.path.dirname(path), "cgroup.procs"), "w") as fh:
+                fh.write(str(os.getpid()))  # back to the hierarchy's root, so the cgroup can go
+            os.rmdir(path)
+        except OSError:
+            pass  # the evaluator's close() removes what is left
+
+
 def _isolate(config: dict[str, Any], conn: Connection, status: dict[str, Any]) -> None:
     """Join the cgroups, enter the namespaces; in the intermediate process, wait and exit."""
     if config.get("cgroups"):
         status["cgroups"] = _join_cgroups(list(config["cgroups"]))
     if not _unshare(status):
         return
+    evaluator = os.getppid()
     pid = os.fork()
-    if pid != 0:  # the intermediate: it keeps nothing of the submission's and only waits
+    if pid != 0:  # the intermediate: it keeps nothing of the submission's, waits, then cleans up
         conn.close()
         _, wait_status = os.waitpid(pid, 0)
+        _clean_up(config, evaluator)
         os._exit(os.waitstatus_to_exitcode(wait_status) & 0xFF)
     try:
         _inside_namespaces(config["sandbox"]["write_dir"], int(config["tmpfs_bytes"]), status)

@@ -83,9 +83,18 @@ _ENVS: dict[str, Any] = {}
 _LIMITS = Limits()
 
 
+def _close_policies() -> None:
+    for policy in _POLICIES.values():
+        policy.close()
+    _POLICIES.clear()
+
+
 def _worker_init(limits: Limits) -> None:
     global _LIMITS
     _LIMITS = limits
+    from multiprocessing import util
+
+    util.Finalize(None, _close_policies, exitpriority=10)  # run as the worker process exits
     os.environ.setdefault("MUJOCO_GL", "egl")
     import zoe_env  # noqa: F401  (registers the env ids)
 

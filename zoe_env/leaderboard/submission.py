@@ -274,11 +274,12 @@ def _remove_cgroups(paths: list[Path]) -> None:
 
 
 def _out_of_memory(paths: list[Path]) -> bool:
+    """Return whether the kernel's OOM killer killed a task of the policy's memory cgroup."""
     for path in paths:
-        failcnt = path / "memory.failcnt"
         with contextlib.suppress(OSError, ValueError):
-            if failcnt.exists() and int(failcnt.read_text()) > 0:
-                return True
+            for line in (path / "memory.oom_control").read_text().splitlines():
+                if line.startswith("oom_kill ") and int(line.split()[1]) > 0:
+                    return True
     return False
 
 

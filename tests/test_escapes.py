@@ -1,0 +1,406 @@
+"""The policy process, attacked as a hostile submitter would: the channel back, what it inherits, its limits.
+
+Each hostile policy tries one escape. The evaluator must turn it into a policy error with its
+reason (or a harmless outcome the test names), run no code of the policy's outside the sandbox,
+and keep going.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pty
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from zoe_env import interface
+from zoe_env.leaderboard import policy_host
+from zoe_env.leaderboard.entries import baselines_dir
+from zoe_env.leaderboard.runner import Limits, evaluate, plan
+from zoe_env.leaderboard.store import Store
+from zoe_env.leaderboard.submission import PolicyFailure, PolicyProcess, parse_submission
+from zoe_env.leaderboard.suite import load_suite
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="the sandbox is Linux's")
+
+TINY = str(Path(__file__).parent / "data" / "tiny-suite.toml")
+N_FF = interface.observation_space("feedforward").shape[0]
+
+HEADER = """
+import ctypes, fcntl, mmap, os, pickle, signal, socket, struct, sys, termios, time
+import numpy as np
+"""
+
+
+def _policy(tmp_path: Path, name: str, predict: str, at_import: str = "", init: str = "") -> str:
+    """Write a submission whose predict() body is ``predict`` (it may ``return`` an action)."""
+    body = textwrap.indent(textwrap.dedent(predict).strip("\n"), " " * 8)
+    source = (
+        HEADER
+        + textwrap.dedent(at_import)
+        + "\nclass Policy:\n    def __init__(self):\n        self.n = 0\n"
+        + textwrap.indent(textwrap.dedent(init), " " * 8)
+        + "\n    def predict(self, obs, state=None, episode_start=None, deterministic=True):\n"
+        + "        self.n += 1\n"
+        + body
+        + "\n        return np.zeros(4), None\n"
+        + "\ndef make_policy(observation_space, action_space):\n    return Policy()\n"
+    )
+    path = tmp_path / f"{name}.py"
+    path.write_text(source)
+    return str(path)
+
+
+def _failure(spec: str, steps: int = 1, **kwargs) -> str:
+    """Drive ``spec`` for up to ``steps`` steps; return the PolicyFailure's reason (fail if none)."""
+    proc = PolicyProcess(spec, "feedforward", files=(spec,), **kwargs)
+    try:
+        for k in range(steps):
+            proc.act(np.zeros(N_FF), k == 0)
+    except PolicyFailure as err:
+        return str(err)
+    finally:
+        proc.close()
+    raise AssertionError(f"{spec} never failed")
+
+
+# -- the channel back: parsed, never unpickled ---------------------------------------------------
+
+EVIL = """
+class Evil:
+    def __reduce__(self):
+        return (exec, ("open({marker!r}, 'w').write('ran outside')",))
+"""
+
+
+def test_objects_whose_reduce_runs_code_are_policy_errors_and_run_nothing(tmp_path):
+    marker = tmp_path / "marker"
+    at_import = EVIL.format(marker=str(marker))
+    # an object array, an Evil itself, and a pickled Evil written straight into the channel
+    obj = _policy(tmp_path, "obj", "a = np.empty(4, dtype=object); a[:] = Evil(); return a, None", at_import)
+    bare = _policy(tmp_path, "bare", "return Evil(), None", at_import)
+    raw = _policy(
+        tmp_path,
+        "raw",
+        """
+        from multiprocessing.connection import Connection
+        for fd in range(3, 64):
+            try:
+                Connection(fd, readable=False).send(Evil())  # pickled, the old channel's format
+            except OSError:
+                pass
+        time.sleep(5)
+        """,
+        at_import,
+    )
+    assert "non-numeric action" in _failure(obj)
+    assert "non-numeric action" in _failure(bare)
+    reason = _failure(raw)
+    assert "unknown message" in reason or "over" in reason, reason
+    assert not marker.exists()
+
+
+def test_an_oversized_message_is_refused_unread_and_the_evaluator_does_not_grow(tmp_path):
+    huge = _policy(tmp_path, "huge", "return np.zeros(100_000_000 // 8), None")
+    flood = _policy(
+        tmp_path,
+        "flood",
+        """
+        from multiprocessing.connection import Connection
+        fd = [f for f in range(3, 64) if os.path.exists(f"/proc/self/fd/{f}")][0]
+        Connection(fd).send_bytes(b"A" + bytes(100_000_000))
+        """,
+    )
+    shout = _policy(
+        tmp_path, "shout", 'raise RuntimeError("\\x1b[2J\\x1b]0;pwned\\x07" + "\\x1b[31mX" * 400_000)'
+    )
+    # measured in a fresh interpreter: its peak memory before and after each attack
+    script = f"""
+import resource, sys, numpy as np
+from zoe_env.leaderboard.submission import PolicyFailure, PolicyProcess
+def peak():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+for spec in {[huge, flood]!r}:
+    p = PolicyProcess(spec, "feedforward", files=(spec,))
+    p.start()
+    before = peak()
+    try:
+        p.act(np.zeros({N_FF}), True)
+        print("no failure"); sys.exit(1)
+    except PolicyFailure as err:
+        print(spec, before, peak(), err)
+    p.close()
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == 2
+    for line in lines:
+        _, before, after, reason = line.split(" ", 3)
+        assert int(after) - int(before) < 20 * 2**20, line  # the 100 MB never reached the evaluator
+    assert "shape (12500000,)" in lines[0] and f"over {policy_host.MAX_MESSAGE} bytes" in lines[1]
+    reason = _failure(shout)
+    assert "\x1b" not in reason and "\x07" not in reason and len(reason) <= 500, reason[:80]
+    assert reason.startswith("predict raised RuntimeError: XXXX") and "pwned" not in reason
+
+
+@pytest.mark.parametrize(
+    ("action", "expected"),
+    [
+        ("[1e308, -1e308, 1e308, -1e308]", "not finite in float32"),
+        ("[float('nan'), 0, 0, 0]", "non-finite"),
+        ("'fast'", "non-numeric"),
+        ("{'left': 1}", "non-numeric"),
+        ("[[0.0] * 4]", "shape (1, 4)"),
+    ],
+    ids=["float32_overflow", "nan", "string", "dict", "shape"],
+)
+def test_an_action_the_worker_cannot_apply_is_a_policy_error(tmp_path, action, expected):
+    spec = _policy(tmp_path, "bad", f"return {action}, None")
+    assert expected in _failure(spec)
+
+
+def test_an_overflowing_action_is_a_policy_error_row_and_the_run_goes_on(tmp_path):
+    suite = load_suite(TINY)
+    store = Store(tmp_path / "lb.db")
+    bad = parse_submission(_policy(tmp_path, "overflow", "return [1e308, -1e308, 1e308, -1e308], None"))
+    good = parse_submission(str(baselines_dir() / "kinematic_2d.py"))
+    flat = [(s.name, c, seed) for s in suite.strata.values() if s.name == "flat" for c, seed in s.episodes()]
+    tasks = plan([bad, good], suite, store, flat[:1], tracks=["feedforward"])
+    assert evaluate(tasks, store, workers=1) == len(tasks)
+    rows = store.rows(suite.version)
+    store.close()
+    mine = [r for r in rows if r["entry"] == "overflow"]
+    assert mine and all(r["failure"] == "policy_error" and "float32" in r["reason"] for r in mine)
+    assert all(r["completed"] for r in rows if r["entry"] == "kinematic_2d")
+
+
+# -- what the policy inherits: nothing -----------------------------------------------------------
+
+TERMINAL = """
+found = []
+for fd in (0, 1, 2):
+    found.append(f"{fd}:{os.readlink(f'/proc/self/fd/{fd}')}:tty={os.isatty(fd)}")
+    try:
+        fcntl.ioctl(fd, termios.TIOCSTI, b"x")
+        found.append(f"TIOCSTI {fd} typed")
+    except OSError as err:
+        found.append(f"TIOCSTI {fd} {type(err).__name__}")
+try:
+    os.open("/dev/tty", os.O_RDWR)
+    found.append("devtty opened")
+except OSError as err:
+    found.append(f"devtty {type(err).__name__}")
+links = []
+for f in os.listdir("/proc/self/fd"):
+    try:
+        links.append(os.readlink(f"/proc/self/fd/{f}").split("[")[0])
+    except OSError:  # the listing's own descriptor, closed by now
+        pass
+found.append(f"fds={sorted(links)}")
+raise RuntimeError(" | ".join(found))
+"""
+
+PEEK = """
+found = [f"secret={'ZOE_TEST_SECRET' in os.environ}", f"env={','.join(sorted(os.environ))}"]
+for path in ["/proc/EVALUATOR/environ", "/proc/EVALUATOR/maps", "/proc/EVALUATOR/cmdline",
+             "/proc/EVALUATOR/fd", "/etc/shadow"]:
+    try:
+        os.listdir(path) if path.endswith("fd") else open(path, "rb").read()
+        found.append(f"read {path}")
+    except OSError as err:
+        found.append(f"{path.rsplit('/', 1)[1]} {type(err).__name__}")
+raise RuntimeError(" | ".join(found))
+"""
+
+POWER = """
+found = []
+try:
+    socket.sethostname("pwned")
+    found.append("sethostname ok")
+except OSError as err:
+    found.append(f"sethostname {type(err).__name__}")
+found.append(f"CapEff={open('/proc/self/status').read().split('CapEff:')[1].split()[0]}")
+found.append(f"pids={sorted(int(p) for p in os.listdir('/proc') if p.isdigit())}")
+raise RuntimeError(" | ".join(found))
+"""
+
+
+def test_the_policy_gets_no_terminal_and_no_descriptor_but_its_channel(tmp_path):
+    spec = _policy(tmp_path, "terminal", "", TERMINAL)
+    # the evaluator runs under a terminal (a pty): the old design handed it to the policy
+    script = f"""
+import numpy as np
+from zoe_env.leaderboard.submission import PolicyFailure, PolicyProcess
+p = PolicyProcess({spec!r}, "feedforward", files=({spec!r},))
+try:
+    p.act(np.zeros({N_FF}), True)
+except PolicyFailure as err:
+    open({str(tmp_path / "reason")!r}, "w").write(str(err))
+p.close()
+"""
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-c", script], stdin=slave, stdout=slave, stderr=slave)
+    os.close(slave)
+    proc.wait(timeout=120)
+    typed = b""
+    os.set_blocking(master, False)
+    with contextlib.suppress(OSError):
+        typed = os.read(master, 4096)
+    os.close(master)
+    assert proc.returncode == 0
+    assert b"x" not in typed  # nothing was typed into the operator's terminal
+    reason = (tmp_path / "reason").read_text()
+    for fd in (0, 1, 2):
+        assert f"{fd}:/dev/null:tty=False" in reason and f"TIOCSTI {fd} typed" not in reason
+    assert "devtty opened" not in reason
+    fds = reason.split("fds=")[1]
+    assert fds in (
+        "['/dev/null', '/dev/null', '/dev/null', 'socket:']",
+        "['/dev/null', '/dev/null', '/dev/null', '/proc/', 'socket:']",
+    ), fds  # the std streams and the channel (and the listing's own descriptor)
+
+
+def test_the_policy_sees_no_secret_no_evaluator_and_has_no_privilege(tmp_path, monkeypatch):
+    monkeypatch.setenv("ZOE_TEST_SECRET", "s3cr3t-token")
+    reason = _failure(_policy(tmp_path, "peek", "", PEEK.replace("EVALUATOR", str(os.getpid()))))
+    assert "secret=False" in reason and "s3cr3t" not in reason
+    env = set(reason.split("env=")[1].split(" |")[0].split(","))
+    env -= {"PYGAME_HIDE_SUPPORT_PROMPT"}  # set by gymnasium's import inside the policy process
+    assert env <= {"HOME", "TMPDIR", "PATH", *policy_host.PASSED_ENV}, env
+    assert "read /" not in reason  # neither the evaluator's /proc entries nor /etc/shadow
+    for what in ("environ", "maps", "cmdline", "fd"):
+        assert f"{what} FileNotFoundError" in reason  # no such process in its PID namespace
+    assert "shadow PermissionError" in reason  # Landlock, though it runs as uid 0
+    reason = _failure(_policy(tmp_path, "power", "", POWER))
+    assert "sethostname PermissionError" in reason
+    assert "CapEff=0000000000000000" in reason
+    assert "pids=[1]" in reason  # its own PID namespace: no process outside is visible
+
+
+def test_forked_children_die_with_the_task(tmp_path):
+    token = f"{time.time_ns() % 10**6}.{os.getpid()}"
+    spec = _policy(
+        tmp_path,
+        "forker",
+        f"""
+        if self.n == 1:
+            for _ in range(2):
+                if os.fork() == 0:
+                    os.setsid()  # its own session, as a daemon would
+                    os.execv("/bin/sleep", ["sleep", "{token}"])
+            time.sleep(0.5)
+        """,
+    )
+    proc = PolicyProcess(spec, "feedforward", files=(spec,))
+    proc.act(np.zeros(N_FF), True)
+
+    def sleepers() -> int:
+        count = 0
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                if token.encode() in Path(f"/proc/{pid}/cmdline").read_bytes():
+                    count += 1
+            except OSError:
+                pass
+        return count
+
+    assert sleepers() == 2  # they run while the task does
+    proc.close()
+    deadline = time.time() + 5
+    while sleepers() and time.time() < deadline:
+        time.sleep(0.05)
+    assert sleepers() == 0
+
+
+def test_shared_memory_counts_against_the_limit_and_the_private_folder_is_bounded_and_removed(tmp_path):
+    shared = _policy(
+        tmp_path,
+        "shared",
+        """
+        m = mmap.mmap(-1, 1536 * 2**20, flags=mmap.MAP_SHARED | mmap.MAP_ANONYMOUS)
+        for k in range(0, len(m), 4096):
+            m[k] = 1
+        """,
+    )
+    reason = _failure(shared, memory_bytes=768 * 2**20)
+    assert "out of memory" in reason, reason
+    fill = _policy(
+        tmp_path,
+        "fill",
+        """
+        with open("blob", "wb") as fh:
+            for _ in range(1024):
+                fh.write(bytes(2**20))
+        """,
+    )
+    before = {p.name for p in Path(tempfile.gettempdir()).glob("zoe-policy-*")}
+    reason = _failure(fill)
+    assert "No space left on device" in reason, reason
+    assert {p.name for p in Path(tempfile.gettempdir()).glob("zoe-policy-*")} == before
+    assert not [p for p in Path("/sys/fs/cgroup/memory").glob("zoe-policy-*")]
+
+
+# -- time: no entry holds the run hostage --------------------------------------------------------
+
+
+def test_a_slow_policy_is_stopped_by_the_episodes_time_budget(tmp_path):
+    suite = load_suite(TINY)
+    store = Store(tmp_path / "lb.db")
+    slow = parse_submission(_policy(tmp_path, "slow", "time.sleep(0.6)"))
+    flat = [(s.name, c, seed) for s in suite.strata.values() if s.name == "flat" for c, seed in s.episodes()]
+    tasks = plan([slow], suite, store, flat[:1], tracks=["feedforward"])
+    evaluate(tasks, store, workers=1, limits=Limits(step=1.0, step_mean=0.1))
+    rows = store.rows(suite.version)
+    store.close()
+    assert rows and all(r["failure"] == "policy_error" and "a step" in r["reason"] for r in rows)
+    assert all(r["wall_s"] < 10 for r in rows)  # each 0.6 s step is under the 1 s limit
+
+
+def test_an_entrys_time_budget_spans_its_episodes(tmp_path):
+    spec = _policy(tmp_path, "budget", "time.sleep(0.2)")
+    proc = PolicyProcess(spec, "feedforward", files=(spec,), budget=0.5)
+    steps = 0
+    with pytest.raises(PolicyFailure, match=r"time budget of 0\.5 s is spent"):
+        for k in range(20):
+            proc.act(np.zeros(N_FF), k == 0)
+            steps += 1
+    assert 2 <= steps <= 3
+    started = time.perf_counter()
+    with pytest.raises(PolicyFailure, match="time budget"):  # a new episode: refused at once
+        proc.act(np.zeros(N_FF), True)
+    assert time.perf_counter() - started < 0.5
+    proc.close()
+
+
+def test_clean_reason_strips_escapes_and_controls():
+    dirty = "a\x1b[31mred\x1b[0m \x1b]0;title\x07b\u202ec\x00d\r\ne"
+    assert policy_host.clean_reason(dirty) == "ared bcd e"
+    assert len(policy_host.clean_reason("x" * 10_000)) == 500
+
+
+def test_an_evaluator_killed_mid_task_leaves_no_folder_and_no_cgroup(tmp_path):
+    spec = _policy(tmp_path, "idle", "")
+    script = f"""
+import os, signal, numpy as np
+from zoe_env.leaderboard.submission import PolicyProcess
+p = PolicyProcess({spec!r}, "feedforward", files=({spec!r},))
+p.act(np.zeros({N_FF}), True)
+print(p._write_dir, " ".join(map(str, p._cgroups)), flush=True)
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert out.returncode == -9, out.stderr
+    left = out.stdout.split()
+    assert left and left[0].startswith(tempfile.gettempdir())
+    deadline = time.time() + 5
+    while any(os.path.exists(p) for p in left) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not [p for p in left if os.path.exists(p)]
