@@ -523,3 +523,28 @@ def test_choices_are_made_on_tuning_seeds_rebuilt_from_the_suites_strata():
     assert all(not blocks[a] & blocks[b] for i, a in enumerate(names) for b in names[i + 1 :])
     with pytest.raises(ValueError, match="leave the tuning range"):
         on_tuning_seeds(suite, 199_900, 3)
+
+
+def test_evaluate_refuses_a_shipped_suites_seed_whatever_suite_file_names_it(tmp_path, monkeypatch):
+    from zoe_env.leaderboard import command
+    from zoe_env.leaderboard.suite import shipped_seeds
+
+    copy = tmp_path / "copy.toml"  # heading-v1's seed under another suite's name and seed list
+    copy.write_text(Path(TINY).read_text().replace("1200000, 1200001", "1100300, 1200001"))
+    assert shipped_seeds()[1100300] == "heading-v1" and 1100300 in load_suite(str(copy)).seeds()
+    cmd = [sys.executable, "-m", "zoe_env.cli", "evaluate", "--policy", BASELINE_2D, "--suite", str(copy),
+           "--stratum", "flat", "--seeds", "1100300", "--db", str(tmp_path / "e.db")]  # fmt: skip
+    refused = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert refused.returncode != 0 and "test set of heading-v1" in refused.stderr, refused.stderr
+    # a seed of heading-v1 that the copy does not even list is refused the same way
+    other = [*cmd[:-4], "--seeds", "1100301", "--db", str(tmp_path / "e.db")]
+    refused = subprocess.run(other, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert refused.returncode != 0 and "1100301" in refused.stderr
+    # with the flag, the look is logged in heading-v1's test-set log (here a copy of it)
+    logged: list[tuple] = []
+    monkeypatch.setattr(
+        "zoe_env.leaderboard.screening.log_look",
+        lambda path, what, why, seeds, code: logged.append((path, seeds)),
+    )
+    command._log_suite_seed_look(parse_submission(BASELINE_2D), "flat", [1100300, 1200001], shipped_seeds())
+    assert logged == [(load_suite("heading-v1").path, [1100300])]

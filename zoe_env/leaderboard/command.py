@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from typing import Any
 
 __all__ = ["add_evaluate_arguments", "add_leaderboard_arguments", "evaluate_main", "leaderboard_main"]
@@ -176,6 +177,25 @@ def leaderboard_main(args: argparse.Namespace) -> int:
     return 0
 
 
+def _log_suite_seed_look(sub: Any, stratum: str, seeds: list[int], shipped: dict[int, str]) -> None:
+    """Log a look at shipped suites' seeds in each suite's test-set log (or say it could not)."""
+    from zoe_env.leaderboard.screening import code_version, log_look
+    from zoe_env.leaderboard.suite import load_suite, looks_path
+
+    for name in sorted({shipped[s] for s in seeds if s in shipped}):
+        suite = load_suite(name)
+        mine = [s for s in seeds if shipped.get(s) == name]
+        what = f"zoe evaluate --allow-suite-seeds: {sub.name} ({sub.code_hash}) on {stratum}"
+        try:
+            log_look(suite.path, what, "asked for with --allow-suite-seeds", mine, code_version())
+        except OSError as err:
+            print(
+                f"zoe evaluate: could not log this look at {name}'s seeds in {looks_path(suite)} "
+                f"({err.strerror}); log it by hand beside the result",
+                file=sys.stderr,
+            )
+
+
 def _seed_range(text: str) -> list[int]:
     first, _, last = text.partition("-")
     try:
@@ -193,7 +213,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
     from zoe_env.leaderboard.runner import Limits, evaluate, plan, progress_bar
     from zoe_env.leaderboard.store import Store
     from zoe_env.leaderboard.submission import parse_submission
-    from zoe_env.leaderboard.suite import SEED_RANGES, load_suite
+    from zoe_env.leaderboard.suite import SEED_RANGES, load_suite, shipped_seeds
 
     stratum = args.stratum or args.stratum_alias
     if stratum is None:
@@ -208,14 +228,18 @@ def evaluate_main(args: argparse.Namespace) -> int:
             f"zoe: suite {suite.name} has no stratum {stratum!r}; it has {', '.join(suite.strata)}"
         )
     seeds = _seed_range(args.seeds)
-    own = sorted(set(seeds) & suite.seeds())
+    shipped = shipped_seeds()
+    own = sorted(s for s in set(seeds) if s in suite.seeds() or s in shipped)
     if own and not args.allow_suite_seeds:
         shown = ", ".join(map(str, own[:5])) + (" ..." if len(own) > 5 else "")
+        whose = sorted({shipped.get(s, suite.name) for s in own})
         raise SystemExit(
-            f"zoe evaluate: seeds {shown} are {suite.name}'s own test set; score other seeds (tuning: "
-            f"{SEED_RANGES['tuning'].start}-{SEED_RANGES['tuning'].stop - 1}), or pass --allow-suite-seeds "
-            "to look at it (log the look beside the suite)"
+            f"zoe evaluate: seeds {shown} are the test set of {', '.join(whose)}; score other seeds "
+            f"(tuning: {SEED_RANGES['tuning'].start}-{SEED_RANGES['tuning'].stop - 1}), or pass "
+            "--allow-suite-seeds to look at it (the rows are marked and the look is logged)"
         )
+    if own:
+        _log_suite_seed_look(sub, stratum, own, shipped)
     cases = suite.strata[stratum].cases
     episodes = [(stratum, cases[k % len(cases)], seed) for k, seed in enumerate(seeds)]
     tracks = [args.track] if args.track else None

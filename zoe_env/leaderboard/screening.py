@@ -20,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-__all__ = ["REFERENCE_CONTROLLERS", "log_look", "screen"]
+__all__ = ["REFERENCE_CONTROLLERS", "code_version", "log_look", "screen"]
 
 # The reference controllers, as the leaderboard's baselines build them (their tuned gains).
 REFERENCE_CONTROLLERS = ("kinematic_3d", "kinematic_2d", "pure_pursuit", "stanley")
@@ -96,12 +96,17 @@ def log_look(
     return record
 
 
-def _git_head() -> str:
+def code_version() -> str:
+    """Return the checkout's short commit, or the package's result hash outside a checkout."""
     import subprocess
 
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, check=True
+            ["git", "rev-parse", "--short=12", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).resolve().parent,  # the package's checkout, not the caller's folder
         )
         return out.stdout.strip()
     except (OSError, subprocess.CalledProcessError):
@@ -135,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         "screening: completion of the reference controllers on every candidate episode",
         "feasibility: a candidate no reference controller completes is not scored",
         [c[4] for c in candidates],
-        _git_head(),
+        code_version(),
     )
     n = sum(len(v) for v in result["stress"].values())
     print(f"{len(candidates)} candidates, {n} on the stress list: {result['stress']}; wrote {target}")

@@ -35,6 +35,8 @@ __all__ = [
     "load_suite",
     "on_tuning_seeds",
     "seed_purpose",
+    "shipped_seeds",
+    "shipped_suites",
 ]
 
 DEFAULT_SUITE = "heading-v1"
@@ -261,6 +263,25 @@ def _read(name_or_path: str) -> tuple[str, str | None, str]:
         screening_file.read_text() if screening_file.is_file() else None,
         str(folder / f"{name_or_path}.toml"),
     )
+
+
+def shipped_suites() -> list[str]:
+    """Return the names of the suites shipped in the package."""
+    folder = resources.files("zoe_env.leaderboard").joinpath("suites")
+    return sorted(f.name[: -len(".toml")] for f in folder.iterdir() if f.name.endswith(".toml"))
+
+
+def shipped_seeds() -> dict[int, str]:
+    """Return every seed a shipped suite scores or keeps on its stress list, with the suite's name.
+
+    These are test sets whatever suite file names them: a copy of a shipped suite with its seeds
+    is refused as the suite itself is.
+    """
+    out: dict[int, str] = {}
+    for name in shipped_suites():
+        for seed in load_suite(name).seeds():
+            out.setdefault(seed, name)
+    return out
 
 
 def load_suite(name_or_path: str = DEFAULT_SUITE) -> Suite:
