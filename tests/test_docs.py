@@ -100,3 +100,35 @@ def test_the_agents_tuning_report_and_readme_tables_are_the_shipped_seed_spread_
         assert minus(_diff({"diff": e["mean"], "ci95": e["ci95"]})) in row, row
         checked += 1
     assert checked >= 6
+
+
+def test_the_published_scoring_stamp_is_the_one_the_code_prints():
+    import json
+    import re
+
+    from zoe_env.leaderboard.report import scoring_hash
+    from zoe_env.leaderboard.suite import load_suite
+
+    report = json.loads((DOCS / "leaderboard.json").read_text())
+    stamp = scoring_hash(load_suite(report["suite"]))
+    assert report["scoring_hash"] == stamp, "the published report was made by other scoring code: rerun it"
+    for name in ("README.md", "docs/leaderboard.md", "docs/leaderboard.html"):
+        text = (DOCS.parent / name).read_text()
+        found = set(re.findall(r"scoring (?:<code>)?([0-9a-f]{12})", text))
+        assert found == {stamp}, (name, found)
+
+
+def test_the_stamp_moves_with_what_computes_scores_and_not_with_formatting():
+    from zoe_env.leaderboard import report
+
+    source = Path(report.__file__).read_text()
+    base = report.computing_code(source)
+    assert "to_table" not in base and "entry_track" in base and "_audit" in base
+    # a renderer reworded, a docstring and a comment changed: the same code
+    reworded = source.replace('"fresh-seed audit, ', '"the fresh-seed audit, ').replace(
+        '"""Return one entry\'s measurements', '"""Return, reworded, one entry\'s measurements'
+    )
+    assert reworded != source and report.computing_code(reworded) == base
+    # a change to what an episode's failure is: other code
+    changed = source.replace('return "missing"', 'return "absent"')
+    assert changed != source and report.computing_code(changed) != base

@@ -7,6 +7,8 @@ and :func:`to_markdown` render it; :func:`plot` writes its figures.
 
 from __future__ import annotations
 
+import ast
+import copy
 import datetime as _dt
 import hashlib
 import json
@@ -26,6 +28,7 @@ from zoe_env.leaderboard.suite import Suite
 
 __all__ = [
     "build_report",
+    "computing_code",
     "readme_block",
     "scoring_hash",
     "to_json",
@@ -37,14 +40,53 @@ __all__ = [
 PROFILE_POINTS = 25  # tolerances of the performance profiles, log-spaced from the floor to the cap
 
 
+def computing_code(source: str, roots: Sequence[str] = ("build_report",)) -> str:
+    """Return the code of ``source`` that ``roots`` reach: the top-level functions and constants
+    they name, transitively, as ASTs without docstrings (comments and layout do not count).
+
+    What renders a report (tables, Markdown, plots) is not reached from :func:`build_report`, so
+    a change of formatting keeps the stamp; a change of what the report computes moves it.
+    """
+    tree = ast.parse(source)
+    defs: dict[str, ast.stmt] = {}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef | ast.ClassDef):
+            defs[node.name] = node
+        elif isinstance(node, ast.Assign | ast.AnnAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for target in targets:
+                if isinstance(target, ast.Name):
+                    defs[target.id] = node
+    seen: list[str] = []
+    todo = list(roots)
+    while todo:
+        name = todo.pop()
+        if name in seen or name not in defs:
+            continue
+        seen.append(name)
+        todo += [n.id for n in ast.walk(defs[name]) if isinstance(n, ast.Name)]
+    parts = []
+    for name in sorted(seen):
+        node = defs[name]
+        if isinstance(node, ast.FunctionDef | ast.ClassDef) and ast.get_docstring(node) is not None:
+            node = copy.copy(node)
+            node.body = node.body[1:] or [ast.Pass()]
+        parts.append(ast.dump(node, annotate_fields=False, include_attributes=False))
+    return "\n".join(parts)
+
+
 def scoring_hash(suite: Suite) -> str:
-    """Return a hash of the scoring rule and the code that applies it: it changes when scores can."""
+    """Return a hash of the scoring rule and the code that computes scores: it changes when they can.
+
+    The code is ``scoring`` (whole) and what :func:`build_report` reaches in this module
+    (:func:`computing_code`); the renderers are not in it.
+    """
     h = hashlib.sha256()
     h.update(
         json.dumps({f.name: getattr(suite.rule, f.name) for f in fields(suite.rule)}, sort_keys=True).encode()
     )
-    for module in (scoring, __import__(__name__, fromlist=["_"])):
-        h.update(Path(str(module.__file__)).read_bytes())
+    h.update(Path(str(scoring.__file__)).read_bytes())
+    h.update(computing_code(Path(__file__).read_text()).encode())
     return h.hexdigest()[:12]
 
 
