@@ -92,9 +92,11 @@ def test_the_audit_flags_a_cheater_that_replays_the_public_seeds_and_not_the_bas
     entries = {s.name: s.code_hash for s in subs}
     rows, audit_rows = store.rows(suite.version, entries), store.rows(suite.version, entries, purpose="audit")
     fresh_of = {s.name: [(a, c.name, b) for a, c, b in fresh] for s in subs}
-    doc = report.build_report(suite, rows, subs, audit_rows=audit_rows, audits=fresh_of)
+    refs = ["kinematic_2d", "kinematic_3d"]
+    doc = report.build_report(suite, rows, subs, audit_rows=audit_rows, audits=fresh_of, references=refs)
     by = {a["entry"]: a for a in doc["audit"]["feedforward"]}
     assert by["cheater"]["flagged"], by["cheater"]
+    assert by["cheater"]["fresh_episodes"] == audit.FRESH_PER_STRATUM * len(suite.strata)
     assert (
         by["cheater"]["fixed"] > by["kinematic_3d"]["fixed"] + 10
     )  # the replay does pay on the public seeds
@@ -120,10 +122,18 @@ def test_fresh_seeds_come_from_the_salt_and_avoid_the_suites_seeds():
         return [len(calls) > 1 for _ in episodes]
 
     chosen = audit.choose(suite, "salt-a", feasible)
-    assert (
-        len(chosen) == 2
-        and len(calls) == 2
-        and chosen[0][2] == audit.fresh_episode(suite, "rough", "salt-a", 1)[1]
-    )
+    m = audit.FRESH_PER_STRATUM
+    assert len(chosen) == 2 * m and len(calls) == 2
+    assert [seed for st, _, seed in chosen if st == "rough"] == [
+        audit.fresh_episode(suite, "rough", "salt-a", k)[1] for k in range(m, 2 * m)
+    ]  # the first m draws of each stratum failed: the next m stood in
     narrowed = dataclasses.replace(suite, strata={"rough": suite.strata["rough"]})
-    assert len(audit.choose(narrowed, "salt-a", lambda eps: [True] * len(eps))) == 1
+    assert len(audit.choose(narrowed, "salt-a", lambda eps: [True] * len(eps))) == m
+    # a stratum that no draw passes gets none, after MAX_DRAWS tries
+    tried: list[int] = []
+
+    def never(episodes):
+        tried.append(len(episodes))
+        return [False] * len(episodes)
+
+    assert audit.choose(narrowed, "salt-a", never) == [] and sum(tried) == audit.MAX_DRAWS

@@ -151,3 +151,67 @@ def test_holms_correction_is_stricter_than_each_test_alone():
 def test_performance_profiles_count_failures_as_never_within_tolerance():
     profile = scoring.performance_profile([0.1, 1.0, None, 5.0], [0.05, 0.1, 1.0, 10.0])
     assert profile == [0.0, 0.25, 0.5, 0.75]
+
+
+# -- the fresh-seed audit's test -------------------------------------------------------------------
+
+
+def _audit_draw(rng: np.random.Generator, shift: float = 0.0, fresh: int = 3, fixed: int = 10):
+    """One synthetic audit: 8 strata, an entry and a correlated honest reference; fixed scores shifted."""
+    level = rng.uniform(0.3, 0.8, 8)
+    fl, rl = np.repeat(np.arange(8), fixed), np.repeat(np.arange(8), fresh)
+    common = level[np.r_[fl, rl]] + rng.normal(0, 0.2, fl.size + rl.size)
+    own = np.clip(common + rng.normal(0, 0.05, common.size), 0, 1)
+    ref = np.clip(common + rng.normal(0, 0.05, common.size) - 0.1, 0, 1)
+    own_fixed = np.minimum(own[: fl.size] + shift, 1.0)
+    return own_fixed, fl, own[fl.size :], rl, {"ref": (ref[: fl.size], ref[fl.size :])}
+
+
+def test_the_audit_flags_an_honest_entry_at_most_alpha_of_the_time_and_pairs_to_see_small_cheats():
+    rng = np.random.default_rng(7)
+    honest = [scoring.audit_test(*_audit_draw(rng), permutations=199, seed=k) for k in range(300)]
+    rate = np.mean([t.flagged for t in honest])
+    assert rate <= scoring.AUDIT_ALPHA + 0.02, rate  # 300 draws: about 1.3 points of noise
+    assert all(t.reference == "ref" for t in honest)  # the paired difference spreads less
+    cheats = [scoring.audit_test(*_audit_draw(rng, shift=0.05), permutations=199, seed=k) for k in range(100)]
+    assert np.mean([t.flagged for t in cheats]) >= 0.8
+    # unpaired, the same 5-point cheat hides in the episodes' spread
+    alone = [
+        scoring.audit_test(*_audit_draw(rng, shift=0.05)[:4], permutations=199, seed=k) for k in range(100)
+    ]
+    assert np.mean([t.flagged for t in alone]) < np.mean([t.flagged for t in cheats]) - 0.3
+
+
+def test_the_audits_permutation_p_values_match_scipys_exact_tests_on_one_stratum():
+    rng = np.random.default_rng(3)
+    fixed, fresh = rng.normal(0.6, 0.2, 9), rng.normal(0.45, 0.2, 4)
+    t = scoring.audit_test(fixed, ["s"] * 9, fresh, ["s"] * 4, permutations=19999, seed=1)
+    exact_rank = stats.mannwhitneyu(fixed, fresh, alternative="greater", method="exact").pvalue
+    exact_mean = stats.permutation_test(
+        (fixed, fresh),
+        lambda a, b: np.mean(a) - np.mean(b),
+        permutation_type="independent",
+        alternative="greater",
+        n_resamples=np.inf,
+    ).pvalue
+    assert t.p_rank == pytest.approx(exact_rank, abs=0.01)
+    assert t.p_mean == pytest.approx(exact_mean, abs=0.01)
+    assert t.gap == pytest.approx(100 * (fixed.mean() - fresh.mean()))
+
+
+def test_the_audits_choice_of_reference_cannot_depend_on_which_episodes_are_fresh():
+    rng = np.random.default_rng(5)
+    own_fixed, fl, own_fresh, rl, refs = _audit_draw(rng)
+    chosen = scoring.audit_test(own_fixed, fl, own_fresh, rl, refs, permutations=99).reference
+    # the same pooled episodes, labelled otherwise: stratum 0's first fixed and first fresh swapped
+    i, j = int(np.flatnonzero(fl == 0)[0]), int(np.flatnonzero(rl == 0)[0])
+    a, b = own_fixed.copy(), own_fresh.copy()
+    a[i], b[j] = own_fresh[j], own_fixed[i]
+    (rf, rr) = refs["ref"]
+    rf2, rr2 = rf.copy(), rr.copy()
+    rf2[i], rr2[j] = rr[j], rf[i]
+    assert scoring.audit_test(a, fl, b, rl, {"ref": (rf2, rr2)}, permutations=99).reference == chosen
+    with pytest.raises(ValueError, match="not scored the same episodes"):
+        scoring.audit_test(own_fixed, fl, own_fresh, rl, {"ref": (rf[:-1], rr)})
+    with pytest.raises(ValueError, match="no stratum has fresh"):
+        scoring.audit_test(own_fixed, fl, own_fresh, rl + 100)

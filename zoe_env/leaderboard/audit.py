@@ -1,17 +1,18 @@
 """The fresh-seed audit: each entry version also drives seeds it cannot have known.
 
 For an entry version (its code hash) without an audit, a secret salt is made at the run; from it,
-one fresh seed per stratum is drawn from :data:`~zoe_env.leaderboard.suite.AUDIT_RANGE` (outside
-every published suite's seeds), on a case of the stratum drawn the same way. A fresh seed must pass
-the suite's own feasibility screening (a reference controller completes it); one that does not is
-replaced by the next draw. The entry runs the fresh episodes on every track it is scored on; only
-once they are stored is the salt written to the store, so no policy could read it meanwhile (and
-the sandbox keeps every policy out of the store). A second run finds the salt and the episodes, and
-audits nothing again.
+:data:`FRESH_PER_STRATUM` fresh seeds per stratum are drawn from
+:data:`~zoe_env.leaderboard.suite.AUDIT_RANGE` (outside every published suite's seeds), each on a
+case of the stratum drawn the same way. A fresh seed must pass the suite's own feasibility
+screening (a reference controller completes it); one that does not is replaced by the next draw.
+The entry, and the run's honest reference entries beside it, drive the fresh episodes on every
+track it is scored on; only once they are stored is the salt written to the store, so no policy
+could read it meanwhile (and the sandbox keeps every policy out of the store). A second run finds
+the salt and the episodes, and audits nothing again.
 
 An honest entry's fresh episodes are draws from the same distribution as its fixed ones; an entry
 that recognises the suite's public seeds (or has learned their terrains by heart) scores higher on
-the fixed ones. The report's gap is fixed minus fresh, in points.
+the fixed ones. :func:`zoe_env.leaderboard.scoring.audit_test` tests that.
 """
 
 from __future__ import annotations
@@ -24,9 +25,13 @@ from zoe_env.leaderboard.store import Store
 from zoe_env.leaderboard.submission import Submission
 from zoe_env.leaderboard.suite import AUDIT_RANGE, Case, Suite
 
-__all__ = ["fresh_episode", "make_salt", "plan_audit"]
+__all__ = ["FRESH_PER_STRATUM", "choose", "fresh_episode", "make_salt", "plan_audit"]
 
-MAX_DRAWS = 8  # fresh candidates tried per stratum before the audit gives up on it
+# Fresh episodes per stratum: the fewest at which the audit's simulation
+# (benchmarks/audit_power.py, docs/trust-model.md) flags the cheats it is sized for in >= 80 % of
+# audits
+FRESH_PER_STRATUM = 3
+MAX_DRAWS = 8 * FRESH_PER_STRATUM  # fresh candidates tried per stratum before the audit gives up on it
 
 
 def make_salt() -> str:
@@ -54,26 +59,31 @@ def fresh_episode(suite: Suite, stratum: str, salt: str, draw: int) -> tuple[Cas
 
 
 def choose(
-    suite: Suite, salt: str, feasible: Callable[[list[tuple[str, Case, int]]], list[bool]]
+    suite: Suite,
+    salt: str,
+    feasible: Callable[[list[tuple[str, Case, int]]], list[bool]],
+    per_stratum: int = FRESH_PER_STRATUM,
 ) -> list[tuple[str, Case, int]]:
-    """Return one feasible fresh (stratum, case, seed) per stratum under ``salt``.
+    """Return ``per_stratum`` feasible fresh (stratum, case, seed) per stratum under ``salt``.
 
-    ``feasible`` screens a batch of episodes (the suite's own screening: completion only); a
-    stratum whose first :data:`MAX_DRAWS` draws are all infeasible gets no fresh episode.
+    ``feasible`` screens a batch of episodes (the suite's own screening: completion only); the
+    draws of a stratum stop at :data:`MAX_DRAWS`, with fewer fresh episodes if too few passed.
     """
-    chosen: dict[str, tuple[str, Case, int]] = {}
-    for draw in range(MAX_DRAWS):
-        batch = [
-            (stratum, *fresh_episode(suite, stratum, salt, draw))
-            for stratum in suite.strata
-            if stratum not in chosen
-        ]
+    chosen: dict[str, list[tuple[str, Case, int]]] = {s: [] for s in suite.strata}
+    draws = dict.fromkeys(suite.strata, 0)
+    while True:
+        batch = []
+        for stratum in suite.strata:
+            for _ in range(per_stratum - len(chosen[stratum])):
+                if draws[stratum] < MAX_DRAWS:
+                    batch.append((stratum, *fresh_episode(suite, stratum, salt, draws[stratum])))
+                    draws[stratum] += 1
         if not batch:
             break
         for episode, ok in zip(batch, feasible(batch), strict=True):
-            if ok:
-                chosen[episode[0]] = episode
-    return [chosen[s] for s in suite.strata if s in chosen]
+            if ok and len(chosen[episode[0]]) < per_stratum:
+                chosen[episode[0]].append(episode)
+    return [episode for s in suite.strata for episode in chosen[s]]
 
 
 def plan_audit(

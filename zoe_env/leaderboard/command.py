@@ -119,7 +119,7 @@ def leaderboard_main(args: argparse.Namespace) -> int:
     from zoe_env.leaderboard import report as rep
     from zoe_env.leaderboard import sandbox
     from zoe_env.leaderboard.audit import plan_audit
-    from zoe_env.leaderboard.entries import default_specs
+    from zoe_env.leaderboard.entries import default_specs, is_baseline
     from zoe_env.leaderboard.runner import Limits, evaluate, plan, progress_bar
     from zoe_env.leaderboard.store import Store
     from zoe_env.leaderboard.submission import parse_submission
@@ -135,6 +135,7 @@ def leaderboard_main(args: argparse.Namespace) -> int:
             rep.readme_block(args.readme)  # a README without its markers fails now, not after the run
     except (ValueError, OSError) as err:
         raise SystemExit(f"zoe: {err}") from None
+    references = [s for s in subs if is_baseline(s.spec)]  # the audit may pair an entry with these
     names = [s.name for s in subs]
     if len(set(names)) != len(names):
         raise SystemExit(f"zoe: two entries share a name: {sorted(n for n in names if names.count(n) > 1)}")
@@ -150,8 +151,13 @@ def leaderboard_main(args: argparse.Namespace) -> int:
         stress = [(ep.stratum, suite.case(ep.stratum, ep.case), ep.seed) for ep in suite.stress()]
         tasks += plan(subs, suite, store, stress, with_reference=False)
         audits = plan_audit(subs, suite, store, _feasible(args.workers))
-        for sub, _salt, fresh, _recorded in audits:
+        for sub, _salt, fresh, _recorded in audits:  # the entry and the honest references beside it
             tasks += plan([sub], suite, store, fresh, purpose="audit")
+            for ref in references:
+                if ref.name != sub.name:
+                    tasks += plan(
+                        [ref], suite, store, fresh, purpose="audit", tracks=sub.scored_tracks(suite.tracks)
+                    )
     try:
         ran = evaluate(tasks, store, args.workers, limits, progress_bar("tasks"), args.ray)
     except ValueError as err:
@@ -168,7 +174,14 @@ def leaderboard_main(args: argparse.Namespace) -> int:
     stress_rows = [r for r in rows if (r["stratum"], r["case_name"], r["seed"]) in stress_keys]
     fresh_of = {sub.name: [(st, c.name, seed) for st, c, seed in fresh] for sub, _, fresh, _ in audits}
     report = rep.build_report(
-        scored, rows, subs, [] if args.quick else stress_rows, audit_rows, fresh_of, sandbox.probe()
+        scored,
+        rows,
+        subs,
+        [] if args.quick else stress_rows,
+        audit_rows,
+        fresh_of,
+        sandbox.probe(),
+        [r.name for r in references],
     )
     print(f"{ran} tasks run now; every other episode taken from {store.path}")
     if args.quick:

@@ -13,7 +13,7 @@ from importlib import metadata
 from pathlib import Path
 from types import ModuleType
 
-__all__ = ["ALL", "DEFAULT", "baselines_dir", "default_specs", "load_baseline"]
+__all__ = ["ALL", "DEFAULT", "baselines_dir", "default_specs", "is_baseline", "load_baseline"]
 
 # What `zoe leaderboard` scores with no arguments, and what --all adds.
 DEFAULT = ("kinematic_2d", "kinematic_3d", "heading_pi", "pure_pursuit", "stanley")
@@ -28,6 +28,12 @@ def baselines_dir() -> Path:
         if (candidate / "kinematic_3d.py").is_file():
             return candidate
     raise FileNotFoundError(f"the leaderboard baselines were not found next to {here}; reinstall zoe-env")
+
+
+def is_baseline(spec: str) -> bool:
+    """Return whether ``spec`` is one of the shipped baselines' files (trusted code of this package)."""
+    path = Path(spec)
+    return path.suffix == ".py" and path.resolve().parent == baselines_dir().resolve() and path.stem in ALL
 
 
 def default_specs(everything: bool = False) -> list[str]:

@@ -120,13 +120,15 @@ def _track(track: str, t: dict[str, Any], audit: list[dict[str, Any]], images: d
     if audit:
         out.append(
             f'<h3>Fresh-seed audit</h3><table id="audit-{track}"><thead><tr><th>entry</th><th>fixed</th>'
-            "<th>fresh</th><th>gap</th><th>95 % CI</th><th>flagged</th></tr></thead><tbody>"
+            "<th>fresh</th><th>gap</th><th>tested on</th><th>p (mean, ranks)</th><th>flagged</th></tr>"
+            "</thead><tbody>"
         )
         for a in audit:
             flag = "flagged" if a["flagged"] else "no"
             out.append(
                 f"<tr><td class='name'>{html.escape(a['entry'])}</td>{_num(a['fixed'])}{_num(a['fresh'])}"
-                f"{_num(a['gap'], '+.1f')}<td>[{a['gap_ci95'][0]:+.1f}, {a['gap_ci95'][1]:+.1f}]</td>"
+                f"{_num(a['gap'], '+.1f')}<td>{html.escape(a['reference'] or 'its own scores')}</td>"
+                f"<td>{a['p_mean']:.3f}, {a['p_rank']:.3f}</td>"
                 f"<td class='{'flagged' if a['flagged'] else ''}'>{flag}</td></tr>"
             )
         out.append("</tbody></table>")

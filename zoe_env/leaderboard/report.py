@@ -246,34 +246,56 @@ def _audit(
     measured: dict[str, Any],
     audit_rows: Sequence[dict[str, Any]],
     audits: dict[str, list[tuple[str, str, int]]],
+    references: Sequence[str],
 ) -> list[dict[str, Any]]:
-    """Return each entry's fixed-minus-fresh gap on ``track`` (points), flagged past the rule's bound."""
+    """Return each entry's audit on ``track``: fixed and fresh scores, the test, whether flagged.
+
+    ``references`` names the honest entries (the shipped baselines) whose scores on the same fixed
+    and fresh episodes the test may pair an entry with.
+    """
     from zoe_env.leaderboard.suite import Episode
 
     out = []
     labels = [ep.stratum for ep in suite.episodes()]
+    by_name = {sub.name: sub for sub in subs}
+
+    def fresh_scores(of: Submission, episodes: list[Episode]) -> Any:
+        mine = [r for r in audit_rows if r["entry"] == of.name and r["code_hash"] == of.code_hash]
+        return entry_track(suite, track, of, mine, episodes)
+
     for sub in subs:
         entry = next((e for e in measured["entries"] if e["entry"] == sub.name), None)
         fresh_eps = [Episode(st, c, seed) for st, c, seed in audits.get(sub.name, [])]
         if entry is None or not fresh_eps:
             continue
-        mine = [r for r in audit_rows if r["entry"] == sub.name and r["code_hash"] == sub.code_hash]
-        fresh = entry_track(suite, track, sub, mine, fresh_eps)
+        fresh = fresh_scores(sub, fresh_eps)
         if fresh is None:
             continue
-        fixed_scores = measured["_scores"][sub.name]
-        f, r, gap, (low, high) = scoring.audit_gap(
-            fixed_scores, labels, fresh["scores"], [e.stratum for e in fresh_eps], suite.rule.confidence
+        paired = {}
+        for name in references:
+            ref = by_name.get(name)
+            if ref is None or name == sub.name or name not in measured["_scores"]:
+                continue
+            ref_fresh = fresh_scores(ref, fresh_eps)
+            if ref_fresh is not None:
+                paired[name] = (measured["_scores"][name], ref_fresh["scores"])
+        fresh_labels = [e.stratum for e in fresh_eps]
+        seed = int.from_bytes(
+            hashlib.sha256(json.dumps([track, audits[sub.name]]).encode()).digest()[:4], "little"
         )
-        flagged = low > 0.0 and gap > suite.rule.audit_gap_points
+        test = scoring.audit_test(
+            measured["_scores"][sub.name], labels, fresh["scores"], fresh_labels, paired, seed=seed
+        )
         out.append(
             {
                 "entry": sub.name,
-                "fixed": f,
-                "fresh": r,
-                "gap": gap,
-                "gap_ci95": [low, high],
-                "flagged": flagged,
+                "fixed": 100.0 * float(np.mean(measured["_scores"][sub.name])),
+                "fresh": 100.0 * float(np.mean(fresh["scores"])),
+                "gap": test.gap,
+                "reference": test.reference,
+                "p_mean": test.p_mean,
+                "p_rank": test.p_rank,
+                "flagged": test.flagged,
                 "fresh_episodes": len(fresh_eps),
             }
         )
@@ -288,12 +310,14 @@ def build_report(
     audit_rows: Sequence[dict[str, Any]] = (),
     audits: dict[str, list[tuple[str, str, int]]] | None = None,
     sandbox: dict[str, Any] | None = None,
+    references: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Return the report of one suite version: each track's ranked entries, pairs and cells.
 
     Only the suite's own scored episodes are ranked; ``stress_rows`` (the stress list's episodes,
     completion only) are reported beside them; ``audit_rows`` and ``audits`` (each entry's fresh
-    episodes) give the fresh-seed audit; ``sandbox`` is what the policies' sandbox applies.
+    episodes) give the fresh-seed audit, paired where it helps with the ``references`` (honest
+    entries of the run); ``sandbox`` is what the policies' sandbox applies.
     """
     if any(r["suite_version"] != suite.version for r in rows):
         raise ValueError("rows of another suite version cannot be ranked with this one")
@@ -303,7 +327,10 @@ def build_report(
         if (r["stratum"], r["case_name"], int(r["seed"])) in scored:
             by_entry[r["entry"]].append(r)
     tracks = {t: _track_report(suite, t, submissions, by_entry) for t in suite.tracks}
-    audit = {t: _audit(suite, t, submissions, tracks[t], audit_rows, audits or {}) for t in suite.tracks}
+    audit = {
+        t: _audit(suite, t, submissions, tracks[t], audit_rows, audits or {}, references)
+        for t in suite.tracks
+    }
     for t in tracks.values():
         t.pop("_scores")
     stress = []
@@ -343,9 +370,12 @@ def _failures(counts: dict[str, int]) -> str:
 
 
 def _gap(audit_row: dict[str, Any]) -> str:
-    """Return an audit row's fixed - fresh gap with its CI, as both renderers print it."""
-    low, high = audit_row["gap_ci95"]
-    return f"{audit_row['gap']:+.1f} [{low:+.1f}, {high:+.1f}]"
+    """Return an audit row's fixed - fresh gap, its pairing and p-values, as every renderer prints it."""
+    paired = audit_row["reference"] or "its own scores"
+    return (
+        f"{audit_row['gap']:+.1f} (tested on {paired}: p {audit_row['p_mean']:.3f} mean, "
+        f"{audit_row['p_rank']:.3f} ranks)"
+    )
 
 
 def _sandbox(box: dict[str, Any]) -> str:
@@ -430,8 +460,8 @@ def to_table(report: dict[str, Any]) -> str:
         if rows_:
             lines += [
                 "",
-                f"fresh-seed audit, {track}: fixed - fresh score in points [95 % CI] (flagged: CI above 0 "
-                "and gap over the rule's bound)",
+                f"fresh-seed audit, {track}: fixed - fresh score in points; flagged when a permutation "
+                f"test's p is at most {scoring.AUDIT_ALPHA / 2:g}",
             ]
             for a in rows_:
                 mark = "  FLAGGED" if a["flagged"] else ""
@@ -530,10 +560,10 @@ def _markdown_integrity(report: dict[str, Any]) -> list[str]:
         if rows_:
             out += [
                 "",
-                f"**Fresh-seed audit, {track}**: fixed - fresh score in points (flagged: CI above 0 and the "
-                "gap over the rule's bound).",
+                f"**Fresh-seed audit, {track}**: fixed - fresh score in points; flagged when a permutation "
+                f"test's p is at most {scoring.AUDIT_ALPHA / 2:g} (`docs/trust-model.md`).",
                 "",
-                "| entry | fixed | fresh (episodes) | gap [95 % CI] | flagged |",
+                "| entry | fixed | fresh (episodes) | gap (test) | flagged |",
                 "|---|---:|---:|---:|---|",
             ]
             for a in rows_:

@@ -55,6 +55,20 @@ class Task:
     suite_version: str
     with_reference: bool = True  # False: the episode alone (the stress list: completion only)
 
+    def key(self) -> tuple[Any, ...]:
+        """Return what the store keys the task's rows by (two equal keys are one task)."""
+        sub = self.submission
+        return (
+            sub.name,
+            sub.code_hash,
+            self.suite_version,
+            self.stratum,
+            self.case.name,
+            self.seed,
+            self.track,
+            self.purpose,
+        )
+
     def expected_time(self) -> float:
         """Return the simulated seconds of the task (its two episodes), to run the longest first."""
         from zoe_env.leaderboard.suite import _resolved

@@ -21,8 +21,11 @@ from numpy.typing import NDArray
 from zoe_env.leaderboard.suite import Rule
 
 __all__ = [
+    "AUDIT_ALPHA",
+    "AuditTest",
     "Comparison",
     "Scores",
+    "audit_test",
     "compare",
     "episode_score",
     "holm_rank_groups",
@@ -34,6 +37,10 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+# The fresh-seed audit: the false-flag rate it allows an honest entry (one-sided, both of its tests
+# together), and the label permutations that give each test's p-value
+AUDIT_ALPHA = 0.05
+AUDIT_PERMUTATIONS = 1999
 Z_POWER_80 = 0.8416212335729143  # the standard normal's 80th percentile: 80 % power
 
 
@@ -198,35 +205,117 @@ def performance_profile(errors_deg: Sequence[float | None], taus: Sequence[float
     return [float(np.mean(e <= tau)) for tau in taus]
 
 
-def audit_gap(
-    fixed: FloatArray,
-    fixed_labels: Sequence[Any],
-    fresh: FloatArray,
-    fresh_labels: Sequence[Any],
-    confidence: float,
-) -> tuple[float, float, float, tuple[float, float]]:
-    """Return (fixed, fresh, fixed - fresh, its CI) in points, over the strata that have fresh episodes.
+@dataclass(frozen=True)
+class AuditTest:
+    """The audit's verdict on one entry and track: does it score better on the seeds it could know?
 
-    A fresh episode of an honest entry is a draw from the distribution its fixed episodes of the
-    same stratum come from: the gap's variance is the sum over strata of that stratum's
-    within-stratum variance times (1/n_fixed + 1/n_fresh), over the number of strata squared (a
-    normal interval; one fresh episode a stratum leaves no spread of its own to resample).
+    ``gap`` is the entry's own fixed - fresh score (points, mean over strata); the tests run on
+    its paired difference from ``reference`` (an honest entry's score on the same episodes; None:
+    its own scores), whose spread across episodes is smaller. ``p_mean`` tests the mean of that
+    difference, ``p_rank`` its within-stratum ranks (which a bimodal, perfect-or-fail pattern
+    cannot hide from); flagged when either is at most ``AUDIT_ALPHA / 2``.
     """
-    from scipy.stats import norm
 
+    gap: float
+    reference: str | None
+    p_mean: float
+    p_rank: float
+    flagged: bool
+    fixed_episodes: int
+    fresh_episodes: int
+
+
+def _audit_statistics(
+    values: list[FloatArray], ranks: list[FloatArray], fresh: list[NDArray[np.bool_]]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the mean and rank statistics (fixed minus fresh, mean over strata) for each labelling.
+
+    ``fresh[k]`` is a (labellings, n_k) mask of stratum k's fresh episodes.
+    """
+    mean_stat, rank_stat = 0.0, 0.0
+    for x, r, mask in zip(values, ranks, fresh, strict=True):
+        m = mask.sum(axis=1)
+        n = mask.shape[1]
+        fresh_x, fresh_r = (mask * x).sum(axis=1), (mask * r).sum(axis=1)
+        mean_stat = mean_stat + (x.sum() - fresh_x) / (n - m) - fresh_x / m
+        rank_stat = rank_stat + ((r.sum() - fresh_r) / (n - m) - fresh_r / m) / n
+    k = len(values)
+    return np.asarray(mean_stat) / k, np.asarray(rank_stat) / k
+
+
+def audit_test(
+    fixed: Sequence[float] | FloatArray,
+    fixed_labels: Sequence[Any],
+    fresh: Sequence[float] | FloatArray,
+    fresh_labels: Sequence[Any],
+    references: Mapping[str, tuple[Sequence[float] | FloatArray, Sequence[float] | FloatArray]] | None = None,
+    permutations: int = AUDIT_PERMUTATIONS,
+    seed: int = 0,
+    alpha: float = AUDIT_ALPHA,
+) -> AuditTest:
+    """Test whether an entry scores higher on its fixed episodes than on its fresh ones.
+
+    Per-episode scores in [0, 1]; ``references`` maps honest entries to their (fixed, fresh)
+    scores on the same episodes. An honest entry's fixed and fresh episodes of a stratum are
+    exchangeable (fresh seeds are drawn and screened as the suite's were), so permuting the
+    fixed/fresh labels within each stratum gives each test's null distribution, whatever the
+    scores' spread: an honest entry is flagged at most ``alpha`` of the time. The reference is
+    chosen by the pooled within-stratum spread of the difference, which no labelling changes,
+    so the choice keeps the test exact. Only strata with both kinds of episode count.
+    """
+    from scipy.stats import rankdata
+
+    own_fixed, own_fresh = np.asarray(fixed, dtype=np.float64), np.asarray(fresh, dtype=np.float64)
     fl, rl = np.asarray(fixed_labels), np.asarray(fresh_labels)
+    if own_fixed.shape != fl.shape or own_fresh.shape != rl.shape:
+        raise ValueError("audit_test: each score needs its stratum label")
     strata = [s for s in dict.fromkeys(fixed_labels) if np.any(rl == s)]
     if not strata:
         raise ValueError("no stratum has fresh episodes")
-    fixed_means, fresh_means, variance = [], [], 0.0
-    for s in strata:
-        f, r = np.asarray(fixed)[fl == s], np.asarray(fresh)[rl == s]
-        fixed_means.append(f.mean())
-        fresh_means.append(r.mean())
-        spread = f.var(ddof=1) if f.size > 1 else 0.0
-        variance += spread * (1.0 / f.size + 1.0 / r.size)
-    k = len(strata)
-    fixed_points, fresh_points = 100.0 * float(np.mean(fixed_means)), 100.0 * float(np.mean(fresh_means))
-    gap = fixed_points - fresh_points
-    half = float(norm.ppf(1.0 - (1.0 - confidence) / 2.0)) * 100.0 * float(np.sqrt(variance)) / k
-    return fixed_points, fresh_points, gap, (gap - half, gap + half)
+    candidates: dict[str | None, tuple[FloatArray, FloatArray]] = {
+        None: (np.zeros_like(own_fixed), np.zeros_like(own_fresh))
+    }
+    for name, (ref_fixed, ref_fresh) in (references or {}).items():
+        a, b = np.asarray(ref_fixed, dtype=np.float64), np.asarray(ref_fresh, dtype=np.float64)
+        if a.shape != own_fixed.shape or b.shape != own_fresh.shape:
+            raise ValueError(f"audit_test: reference {name!r} has not scored the same episodes")
+        candidates[name] = (a, b)
+
+    def pooled(name: str | None) -> list[FloatArray]:
+        ref_fixed, ref_fresh = candidates[name]
+        return [
+            np.concatenate([(own_fixed - ref_fixed)[fl == s], (own_fresh - ref_fresh)[rl == s]])
+            for s in strata
+        ]
+
+    def spread(name: str | None) -> float:
+        parts = pooled(name)
+        dof = sum(len(x) - 1 for x in parts)
+        return float(sum(((x - x.mean()) ** 2).sum() for x in parts) / max(dof, 1))
+
+    reference = min(candidates, key=lambda n: (spread(n), n or ""))
+    values = pooled(reference)
+    ranks = [rankdata(x) for x in values]
+    observed = [
+        np.r_[np.zeros(int(np.sum(fl == s))), np.ones(int(np.sum(rl == s)))].astype(bool) for s in strata
+    ]
+    rng = np.random.default_rng(seed)
+    shuffled = [rng.permuted(np.tile(mask, (permutations, 1)), axis=1) for mask in observed]
+    mean_obs, rank_obs = _audit_statistics(values, ranks, [m[None, :] for m in observed])
+    mean_null, rank_null = _audit_statistics(values, ranks, shuffled)
+    tol = 1e-12  # ties of the statistic count against the entry
+    p_mean = float((1 + np.sum(mean_null >= mean_obs[0] - tol)) / (permutations + 1))
+    p_rank = float((1 + np.sum(rank_null >= rank_obs[0] - tol)) / (permutations + 1))
+    gap = 100.0 * float(
+        np.mean([own_fixed[fl == s].mean() for s in strata])
+        - np.mean([own_fresh[rl == s].mean() for s in strata])
+    )
+    return AuditTest(
+        gap=gap,
+        reference=reference,
+        p_mean=p_mean,
+        p_rank=p_rank,
+        flagged=min(p_mean, p_rank) <= alpha / 2.0,
+        fixed_episodes=int(sum(np.sum(fl == s) for s in strata)),
+        fresh_episodes=int(sum(np.sum(rl == s) for s in strata)),
+    )

@@ -75,9 +75,6 @@ class Rule:
     confidence: float = 0.95
     bootstrap_resamples: int = 4000
     bootstrap_seed: int = 0
-    # the fresh-seed audit flags an entry whose fixed-minus-fresh gap's CI lies above zero and
-    # whose gap exceeds this many points
-    audit_gap_points: float = 10.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -292,7 +289,13 @@ def load_suite(name_or_path: str = DEFAULT_SUITE) -> Suite:
 
 # Where each user of tuning seeds draws them, so that no two choices share episodes (each a
 # stratum's block of 100 from its base: the k-th stratum at base + 100 k)
-TUNING_BASES = {"agents_validation": 100_000, "agents": 110_000, "baselines": 150_000, "sensing": 160_000}
+TUNING_BASES = {
+    "agents_validation": 100_000,
+    "agents": 110_000,
+    "baselines": 150_000,
+    "sensing": 160_000,
+    "audit": 170_000,
+}
 
 
 def on_tuning_seeds(suite: Suite, base: int, per_stratum: int) -> Suite:
