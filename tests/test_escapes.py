@@ -404,3 +404,31 @@ os.kill(os.getpid(), signal.SIGKILL)
     while any(os.path.exists(p) for p in left) and time.time() < deadline:
         time.sleep(0.05)
     assert not [p for p in left if os.path.exists(p)]
+
+
+def test_a_fork_bomb_stops_at_the_pids_limit():
+    from zoe_env.leaderboard.submission import CGROUP_ROOTS, MAX_PROCESSES
+
+    if not os.access(CGROUP_ROOTS["pids"], os.W_OK):
+        pytest.skip(
+            "no writable pids cgroup here (not root): the limit is not in force, and the status says so"
+        )
+    spec = _policy(
+        Path(tempfile.mkdtemp()),
+        "bomb",
+        """
+        made = 0
+        for _ in range(3 * MAX):
+            try:
+                if os.fork() == 0:
+                    time.sleep(30)
+                    os._exit(0)
+                made += 1
+            except OSError as err:
+                raise RuntimeError(f"forked {made}, then {type(err).__name__}") from None
+        raise RuntimeError(f"forked {made}")
+        """.replace("MAX", str(MAX_PROCESSES)),
+    )
+    reason = _failure(spec)
+    made = int(reason.split("forked ")[1].split(",")[0])
+    assert made < MAX_PROCESSES and "BlockingIOError" in reason, reason
