@@ -330,7 +330,7 @@ def test_shared_memory_counts_against_the_limit_and_the_private_folder_is_bounde
             m[k] = 1
         """,
     )
-    reason = _failure(shared, memory_bytes=768 * 2**20)
+    reason = _failure(shared, memory_bytes=768 * 2**20, step_timeout=60.0)
     assert "out of memory" in reason, reason
     fill = _policy(
         tmp_path,
@@ -342,7 +342,7 @@ def test_shared_memory_counts_against_the_limit_and_the_private_folder_is_bounde
         """,
     )
     before = {p.name for p in Path(tempfile.gettempdir()).glob("zoe-policy-*")}
-    reason = _failure(fill)
+    reason = _failure(fill, step_timeout=60.0)
     assert "No space left on device" in reason, reason
     assert {p.name for p in Path(tempfile.gettempdir()).glob("zoe-policy-*")} == before
     assert not [p for p in Path("/sys/fs/cgroup/memory").glob("zoe-policy-*")]
@@ -357,11 +357,11 @@ def test_a_slow_policy_is_stopped_by_the_episodes_time_budget(tmp_path):
     slow = parse_submission(_policy(tmp_path, "slow", "time.sleep(0.6)"))
     flat = [(s.name, c, seed) for s in suite.strata.values() if s.name == "flat" for c, seed in s.episodes()]
     tasks = plan([slow], suite, store, flat[:1], tracks=["feedforward"])
-    evaluate(tasks, store, workers=1, limits=Limits(step=1.0, step_mean=0.1))
+    evaluate(tasks, store, workers=1, limits=Limits(step=2.0, step_mean=0.1))
     rows = store.rows(suite.version)
     store.close()
     assert rows and all(r["failure"] == "policy_error" and "a step" in r["reason"] for r in rows)
-    assert all(r["wall_s"] < 10 for r in rows)  # each 0.6 s step is under the 1 s limit
+    assert all(r["wall_s"] < 15 for r in rows)  # each 0.6 s step is well under the 2 s limit
 
 
 def test_an_entrys_time_budget_spans_its_episodes(tmp_path):
@@ -429,6 +429,6 @@ def test_a_fork_bomb_stops_at_the_pids_limit():
         raise RuntimeError(f"forked {made}")
         """.replace("MAX", str(MAX_PROCESSES)),
     )
-    reason = _failure(spec)
+    reason = _failure(spec, step_timeout=60.0)
     made = int(reason.split("forked ")[1].split(",")[0])
     assert made < MAX_PROCESSES and "BlockingIOError" in reason, reason

@@ -548,3 +548,12 @@ def test_evaluate_refuses_a_shipped_suites_seed_whatever_suite_file_names_it(tmp
     )
     command._log_suite_seed_look(parse_submission(BASELINE_2D), "flat", [1100300, 1200001], shipped_seeds())
     assert logged == [(load_suite("heading-v1").path, [1100300])]
+
+
+def test_the_sandbox_line_is_words_not_a_python_dict():
+    from zoe_env.leaderboard import sandbox
+    from zoe_env.leaderboard.report import sandbox_line
+
+    line = sandbox_line(sandbox.probe())
+    assert "{" not in line and "'" not in line, line
+    assert "memory 4 GiB" in line and "capabilities all dropped" in line and "namespaces " in line

@@ -13,6 +13,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from zoe_env.leaderboard.report import sandbox_line
+
 __all__ = ["to_html", "write_html"]
 
 _STYLE = """
@@ -149,9 +151,7 @@ def to_html(report: dict[str, Any], images: dict[str, str] | None = None) -> str
         f"<code>{html.escape(report['scoring_hash'])}</code>, {report['episodes_per_track']} episodes per "
         "track, each "
         f"against its reference run; run {html.escape(report['date'])}; {html.escape(versions)}</p>",
-        "<p class='meta' id='sandbox'>sandbox: "
-        + html.escape("; ".join(f"{k} {v}" for k, v in box.items()))
-        + "</p>",
+        f"<p class='meta' id='sandbox'>sandbox: Landlock {html.escape(sandbox_line(box))}</p>",
     ]
     for track, t in report["tracks"].items():
         body += _track(track, t, report.get("audit", {}).get(track, []), images)

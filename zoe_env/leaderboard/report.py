@@ -30,6 +30,7 @@ __all__ = [
     "build_report",
     "computing_code",
     "readme_block",
+    "sandbox_line",
     "scoring_hash",
     "to_json",
     "to_markdown",
@@ -378,11 +379,16 @@ def _gap(audit_row: dict[str, Any]) -> str:
     )
 
 
-def _sandbox(box: dict[str, Any]) -> str:
-    """Return what the sandbox enforced, after its Landlock name, as both renderers print it."""
+def sandbox_line(box: dict[str, Any]) -> str:
+    """Return what the sandbox enforced (after its Landlock name) in words, as every renderer prints it."""
+    limits = box.get("limits") or {}
+    memory = limits.get("memory_bytes")
+    shown = f"{memory / 2**30:g} GiB" if isinstance(memory, int | float) else "-"
     return (
         f"ABI {box.get('landlock_abi')}; filesystem {box.get('filesystem')}; network {box.get('network')}; "
-        f"signals {box.get('signals')}; limits {box.get('limits')}"
+        f"signals {box.get('signals')}; namespaces {box.get('namespaces', '-')}; capabilities "
+        f"{box.get('capabilities', '-')}; memory {shown} ({limits.get('mechanism', '-')}), CPU "
+        f"{limits.get('cpu_seconds', '-')} s"
     )
 
 
@@ -474,7 +480,7 @@ def to_table(report: dict[str, Any]) -> str:
     if box:
         lines += [
             "",
-            f"sandbox: landlock {_sandbox(box)}",
+            f"sandbox: landlock {sandbox_line(box)}",
         ]
     if report["stress"]:
         lines += ["", "stress list (no reference controller completes these; not scored): completed by"]
@@ -576,7 +582,7 @@ def _markdown_integrity(report: dict[str, Any]) -> list[str]:
     if box:
         out += [
             "",
-            f"**Sandbox**: Landlock {_sandbox(box)}.",
+            f"**Sandbox**: Landlock {sandbox_line(box)}.",
         ]
     if report["stress"]:
         out += ["", "**Stress list** (no reference controller completes these; not scored):", ""]

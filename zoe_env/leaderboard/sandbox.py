@@ -337,6 +337,9 @@ def probe() -> dict[str, Any]:
         "abstract_unix_sockets": "landlock scope" if abi >= 6 else "seccomp",
         "signals": "landlock scope" if abi >= 6 else "not restricted",
         "capabilities": "all dropped" if sys.platform == "linux" else "not dropped",
+        "namespaces": "mount, pid, network, uts, ipc"
+        if sys.platform == "linux" and os.geteuid() == 0
+        else "a user namespace where the kernel allows one",
         "limits": {
             "mechanism": "RLIMIT_CPU, RLIMIT_DATA, "
             + ("memory cgroup" if os.access("/sys/fs/cgroup/memory", os.W_OK) else "RLIMIT_AS"),
