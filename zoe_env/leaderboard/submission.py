@@ -24,11 +24,13 @@ import ast
 import contextlib
 import hashlib
 import importlib.util
+import json
 import os
 import shutil
 import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 import uuid
@@ -350,7 +352,7 @@ class PolicyProcess:
             },
             "cgroups": [str(p) for p in self._cgroups],
             "tmpfs_bytes": PRIVATE_FOLDER_BYTES,
-            "sys_path": [os.path.abspath(p) for p in __import__("sys").path if p],
+            "sys_path": [os.path.abspath(p) for p in sys.path if p],
         }
         env = {k: os.environ[k] for k in policy_host.PASSED_ENV if k in os.environ}
         env.update(HOME=self._write_dir, TMPDIR=self._write_dir, PATH="/usr/bin:/bin")
@@ -370,8 +372,6 @@ class PolicyProcess:
         finally:
             child.close()
         self._conn = Connection(parent.detach())
-        import json
-
         self._conn.send_bytes(b"C" + json.dumps(config).encode("utf-8"))
         kind, payload = self._receive(self.load_timeout, "loading")
         if kind == "status":
