@@ -557,3 +557,24 @@ def test_the_sandbox_line_is_words_not_a_python_dict():
     line = sandbox_line(sandbox.probe())
     assert "{" not in line and "'" not in line, line
     assert "memory 4 GiB" in line and "capabilities all dropped" in line and "namespaces " in line
+
+
+def test_evaluate_refuses_an_unknown_track_and_a_policy_that_cannot_load_before_any_episode(tmp_path):
+    base = [sys.executable, "-m", "zoe_env.cli", "evaluate", "--suite", TINY, "--stratum", "flat",
+            "--seeds", "100000", "--db", str(tmp_path / "e.db")]  # fmt: skip
+    bad_track = subprocess.run(
+        [*base, "--policy", BASELINE_2D, "--track", "nosuch"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad_track.returncode != 0 and "feedforward, path_following" in bad_track.stderr
+    broken = tmp_path / "broken.py"
+    broken.write_text("raise ImportError('no such thing')\ndef make_policy(o, a):\n    return None\n")
+    refused = subprocess.run(
+        [*base, "--policy", str(broken)], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert refused.returncode != 0
+    assert refused.stderr.count("no such thing") == 1 and "cannot run" in refused.stderr, refused.stderr
+    assert not (tmp_path / "e.db").exists()  # stopped before the store or any episode

@@ -209,6 +209,19 @@ def _log_suite_seed_look(sub: Any, stratum: str, seeds: list[int], shipped: dict
             )
 
 
+def _check_loads(sub: Any, track: str, limits: Any) -> None:
+    """Load the submission once, sandboxed as its episodes will be; exit naming why if it cannot."""
+    from zoe_env.leaderboard.submission import PolicyFailure, PolicyProcess
+
+    probe = PolicyProcess(sub.spec, track, limits.load, limits.step, sub.files, limits.sandbox, limits.memory)
+    try:
+        probe.start()
+    except PolicyFailure as err:
+        raise SystemExit(f"zoe evaluate: {sub.name} cannot run: {err}") from None
+    finally:
+        probe.close()
+
+
 def _seed_range(text: str) -> list[int]:
     first, _, last = text.partition("-")
     try:
@@ -253,18 +266,23 @@ def evaluate_main(args: argparse.Namespace) -> int:
         )
     if own:
         _log_suite_seed_look(sub, stratum, own, shipped)
+    scored_on = sub.scored_tracks(suite.tracks)
+    if args.track is not None and args.track not in scored_on:
+        raise SystemExit(
+            f"zoe evaluate: --track {args.track!r} is not a track {sub.name} is scored on in "
+            f"{suite.name}; choose one of {', '.join(scored_on)}"
+        )
     cases = suite.strata[stratum].cases
     episodes = [(stratum, cases[k % len(cases)], seed) for k, seed in enumerate(seeds)]
     tracks = [args.track] if args.track else None
+    limits = Limits(step=args.step_timeout, episode=args.episode_timeout)
+    _check_loads(sub, (tracks or list(sub.run_tracks(suite.tracks)))[0], limits)
     store = Store(args.db)
     tasks = plan([sub], suite, store, episodes, purpose="evaluate", tracks=tracks)
-    evaluate(
-        tasks,
-        store,
-        args.workers,
-        Limits(step=args.step_timeout, episode=args.episode_timeout),
-        progress_bar(),
-    )
+    try:
+        evaluate(tasks, store, args.workers, limits, progress_bar(), args.ray)
+    except ValueError as err:
+        raise SystemExit(f"zoe: {err}") from None
     rows = [
         r
         for r in store.rows(suite.version, {sub.name: sub.code_hash}, purpose="evaluate")
