@@ -137,3 +137,21 @@ def test_fresh_seeds_come_from_the_salt_and_avoid_the_suites_seeds():
         return [False] * len(episodes)
 
     assert audit.choose(narrowed, "salt-a", never) == [] and sum(tried) == audit.MAX_DRAWS
+
+
+def test_the_audits_power_by_simulation_over_fresh_draws_of_tuning_episodes():
+    """The table in docs/trust-model.md, at the shipped number of fresh episodes a stratum."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.audit_power import load_pool, simulate
+
+    table = simulate(load_pool(), audits=300, fresh_per_stratum=audit.FRESH_PER_STRATUM, permutations=499)
+    honest = [r for r in table if r["kind"] == "honest"]
+    assert len(honest) >= 6  # every default entry on each track it is scored on
+    for row in honest:
+        assert row["flag_rate"] <= 0.05 + 0.02, row  # at most 5 %, with 300 draws' noise
+    eight = next(r for r in table if r["kind"] == "+8 points")
+    assert 6.0 <= eight["cheat_points"] <= 8.0 and eight["flag_rate"] >= 0.8, eight
+    pof = next(r for r in table if r["kind"].startswith("perfect"))
+    assert pof["flag_rate"] >= 0.8, pof

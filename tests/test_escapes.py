@@ -113,9 +113,8 @@ def test_an_oversized_message_is_refused_unread_and_the_evaluator_does_not_grow(
         tmp_path,
         "flood",
         """
-        from multiprocessing.connection import Connection
         fd = [f for f in range(3, 64) if os.path.exists(f"/proc/self/fd/{f}")][0]
-        Connection(fd).send_bytes(b"A" + bytes(100_000_000))
+        os.write(fd, struct.pack("<I", 100_000_001) + b"A" + bytes(100_000_000))
         """,
     )
     shout = _policy(
@@ -145,7 +144,7 @@ for spec in {[huge, flood]!r}:
     for line in lines:
         _, before, after, reason = line.split(" ", 3)
         assert int(after) - int(before) < 20 * 2**20, line  # the 100 MB never reached the evaluator
-    assert "shape (12500000,)" in lines[0] and f"over {policy_host.MAX_MESSAGE} bytes" in lines[1]
+    assert "shape (12500000,)" in lines[0] and f"100000001 bytes, over {policy_host.MAX_MESSAGE}" in lines[1]
     reason = _failure(shout)
     assert "\x1b" not in reason and "\x07" not in reason and len(reason) <= 500, reason[:80]
     assert reason.startswith("predict raised RuntimeError: XXXX") and "pwned" not in reason
@@ -341,11 +340,18 @@ def test_shared_memory_counts_against_the_limit_and_the_private_folder_is_bounde
                 fh.write(bytes(2**20))
         """,
     )
-    before = {p.name for p in Path(tempfile.gettempdir()).glob("zoe-policy-*")}
+
+    def left() -> set[str]:
+        return {
+            str(p)
+            for root in (tempfile.gettempdir(), "/sys/fs/cgroup/memory")
+            for p in Path(root).glob("zoe-policy-*")
+        }
+
+    before = left()
     reason = _failure(fill, step_timeout=60.0)
     assert "No space left on device" in reason, reason
-    assert {p.name for p in Path(tempfile.gettempdir()).glob("zoe-policy-*")} == before
-    assert not [p for p in Path("/sys/fs/cgroup/memory").glob("zoe-policy-*")]
+    assert left() <= before  # its folder and cgroup are gone (others' may come and go)
 
 
 # -- time: no entry holds the run hostage --------------------------------------------------------
@@ -432,3 +438,202 @@ def test_a_fork_bomb_stops_at_the_pids_limit():
     reason = _failure(spec, step_timeout=60.0)
     made = int(reason.split("forked ")[1].split(",")[0])
     assert made < MAX_PROCESSES and "BlockingIOError" in reason, reason
+
+
+# -- found by a second attack: metadata, framing, links, threads, keys, orphans -------------------
+
+CHANNEL = "fd = [f for f in range(3, 64) if os.path.exists(f'/proc/self/fd/{f}')][0]\n"
+
+
+def test_root_owned_files_keep_their_mode_times_and_xattrs(tmp_path):
+    target = tmp_path / "rival.py"
+    target.write_text("x = 1\n")
+    target.chmod(0o600)
+    before = os.stat(target)
+    spec = _policy(
+        tmp_path,
+        "meta",
+        f"""
+        out = []
+        for name, call in [("chmod", lambda: os.chmod({str(target)!r}, 0)),
+                           ("utime", lambda: os.utime({str(target)!r}, (0, 0))),
+                           ("setxattr", lambda: os.setxattr({str(target)!r}, "user.x", b"1")),
+                           ("chmod_dir", lambda: os.chmod({str(tmp_path)!r}, 0o777))]:
+            try:
+                call()
+                out.append(name + " ok")
+            except OSError as err:
+                out.append(f"{{name}} {{type(err).__name__}}")
+        raise RuntimeError(" | ".join(out))
+        """,
+    )
+    reason = _failure(spec)
+    assert " ok" not in reason and reason.count("PermissionError") == 4, reason
+    after = os.stat(target)
+    assert (after.st_mode, after.st_mtime_ns) == (before.st_mode, before.st_mtime_ns)
+    assert os.listxattr(target) == []
+
+
+@pytest.mark.parametrize(
+    ("reply", "expected"),
+    [
+        ("os.write(fd, struct.pack('<I', 37) + b'A'); time.sleep(600)", "timeout"),  # half a frame
+        ("os.write(fd, b'\\x05\\x00'); os._exit(3)", "inside a message"),
+        ("os.write(fd, struct.pack('<I', 16001) + b'T' + b'[' * 16000); time.sleep(600)", "status message"),
+        (
+            "f = b'A' + struct.pack('<I', 99) + bytes(32); os.write(fd, struct.pack('<I', len(f)) + f)",
+            "step 99",
+        ),
+    ],
+    ids=["half_frame", "eof_inside", "deep_json_after_load", "wrong_step"],
+)
+def test_a_malformed_or_stalled_reply_is_a_policy_error_in_bounded_time(tmp_path, reply, expected):
+    spec = _policy(tmp_path, "frame", CHANNEL + reply)
+    started = time.perf_counter()
+    reason = _failure(spec, step_timeout=2.0)
+    assert expected in reason, reason
+    assert time.perf_counter() - started < 15
+
+
+def test_a_policy_that_answers_without_reading_cannot_block_the_evaluator(tmp_path):
+    spec = _policy(
+        tmp_path,
+        "spam",
+        CHANNEL
+        + textwrap.dedent(
+            """
+        import threading
+        def spam():
+            k = 1
+            while True:
+                f = b"A" + struct.pack("<I", k) + bytes(32)
+                os.write(fd, struct.pack("<I", len(f)) + f)
+                k += 1
+        if self.n == 1:
+            threading.Thread(target=spam, daemon=True).start()
+            time.sleep(10**6)
+        """
+        ),
+    )
+    started = time.perf_counter()
+    reason = _failure(spec, steps=100_000, step_timeout=2.0)
+    assert "timeout" in reason or "step" in reason, reason
+    assert time.perf_counter() - started < 60
+
+
+def test_a_status_that_breaks_the_json_parser_before_loading_is_a_policy_error(tmp_path):
+    spec = _policy(
+        tmp_path, "deep", "", CHANNEL + "os.write(fd, struct.pack('<I', 16001) + b'T' + b'[' * 16000)\n"
+    )
+    reason = _failure(spec)
+    assert "not JSON" in reason or "unexpected status" in reason, reason
+
+
+def test_links_and_escape_codes_in_a_submission_are_refused_when_parsed(tmp_path):
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not the submitter's")
+    model = tmp_path / "sb3"
+    model.mkdir()
+    (model / "model.zip").write_bytes(b"PK")
+    (model / "vecnormalize.pkl").symlink_to(secret)
+    with pytest.raises(ValueError, match="symbolic link"):
+        parse_submission(f"sb3:PPO:{model / 'model.zip'}:feedforward")
+    (tmp_path / "linked.py").symlink_to(secret)
+    with pytest.raises(ValueError, match="symbolic link"):
+        parse_submission(str(tmp_path / "linked.py"))
+    loud = tmp_path / "evil\x1b]0;pwned\x07\x1b[2J.py"
+    loud.write_text("def make_policy(o, a):\n    return None\n")
+    with pytest.raises(ValueError, match="letters, digits") as err:
+        parse_submission(str(loud))
+    assert "\x1b" not in str(err.value)
+
+
+def test_every_thread_of_the_policy_is_confined_and_the_sandbox_refuses_a_threaded_process(tmp_path):
+    spec = _policy(
+        tmp_path,
+        "threads",
+        """
+        import threading
+        threading.Thread(target=time.sleep, args=(1,), daemon=True).start()
+        out = []
+        for task in sorted(os.listdir("/proc/self/task")):
+            status = open(f"/proc/self/task/{task}/status").read()
+            caps = status.split("CapEff:")[1].split()[0]
+            mode = status.split("Seccomp:")[1].split()[0]
+            out.append(f"{caps}/{mode}")
+        raise RuntimeError("threads " + " ".join(out))
+        """,
+    )
+    reason = _failure(spec)
+    threads = reason.split("threads ")[1].split()
+    assert len(threads) >= 2 and set(threads) == {"0000000000000000/2"}, reason
+    script = """
+import threading, time
+from zoe_env.leaderboard import sandbox
+threading.Thread(target=time.sleep, args=(5,), daemon=True).start()
+try:
+    sandbox.enter(sandbox.SandboxConfig(read=(), write_dir="/tmp"))
+except OSError as err:
+    print("refused:", err)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert "refused:" in out.stdout and "threads" in out.stdout, out.stdout + out.stderr
+
+
+def test_the_policy_reaches_no_keyring_no_new_namespace_no_watch_and_no_cgroup(tmp_path):
+    spec = _policy(
+        tmp_path,
+        "kernel",
+        """
+        libc = ctypes.CDLL(None, use_errno=True)
+        out = [f"keyctl {libc.syscall(250, 0, -3, 0)}:{ctypes.get_errno()}",  # the session keyring
+               f"unshare {libc.unshare(0x10000000)}:{ctypes.get_errno()}",
+               f"inotify {libc.inotify_init1(0)}:{ctypes.get_errno()}"]
+        try:
+            os.listdir("/sys/fs/cgroup/memory")
+            out.append("cgroups listed")
+        except OSError as err:
+            out.append(f"cgroups {type(err).__name__}")
+        raise RuntimeError(" | ".join(out))
+        """,
+    )
+    reason = _failure(spec)
+    assert "keyctl -1:1 " in reason + " " and "unshare -1:1" in reason and "inotify -1:1" in reason, reason
+    assert "cgroups PermissionError" in reason, reason
+
+
+def test_a_policy_stuck_in_predict_dies_with_its_evaluator(tmp_path):
+    spec = _policy(
+        tmp_path,
+        "stuck",
+        """
+        import threading
+        if self.n == 2:
+            threading.Thread(target=time.sleep, args=(10**6,)).start()  # not a daemon: no exit on EOF
+            time.sleep(10**6)
+        """,
+    )
+    script = f"""
+import os, signal, threading, numpy as np
+from zoe_env.leaderboard.submission import PolicyProcess
+p = PolicyProcess({spec!r}, "feedforward", files=({spec!r},), step_timeout=600)
+p.act(np.zeros({N_FF}), True)
+print(p._proc.pid, p._write_dir, " ".join(map(str, p._cgroups)), flush=True)
+threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGKILL)).start()
+p.act(np.zeros({N_FF}), False)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert out.returncode == -9, out.stderr
+    host, *left = out.stdout.split()
+
+    def alive() -> bool:
+        try:
+            os.kill(int(host), 0)
+            return True
+        except ProcessLookupError:
+            return False
+
+    deadline = time.time() + 10
+    while (alive() or any(os.path.exists(p) for p in left)) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not alive() and not [p for p in left if os.path.exists(p)]

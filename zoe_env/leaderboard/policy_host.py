@@ -13,20 +13,21 @@ the process (trusted code so far)
 3. enters :func:`zoe_env.leaderboard.sandbox.enter` (rlimits, every capability dropped, Landlock,
    seccomp), reports what applied, and only then imports the submission.
 
-The channel is a Unix stream socket framed by :class:`multiprocessing.connection.Connection`'s
-``send_bytes``/``recv_bytes`` (never ``send``/``recv``: nothing is pickled in either direction),
-each frame one message of the fixed binary format below. The evaluator reads a frame only up to
-:data:`MAX_MESSAGE` bytes and parses it with :func:`parse_reply`.
+The channel is a Unix stream socket; each message is a frame (a u32 little-endian length, then
+that many bytes) of the fixed binary format below; nothing is pickled in either direction. The
+evaluator reads a frame whole within its deadline and only up to :data:`MAX_MESSAGE` bytes, sends
+within its deadline too, and parses what it read with :func:`parse_reply`: an action answers the
+observation of the same step number, or it is a protocol error.
 
 =========  ==============================  ===========================================
-direction  message                         bytes
+direction  message                         bytes (little-endian)
 =========  ==============================  ===========================================
 to host    configuration                   ``C`` + UTF-8 JSON (from the evaluator only)
-to host    observation                     ``O`` + u8 episode start + n x float64 (LE)
+to host    observation                     ``O`` + u32 step + u8 episode start + n x float64
 to host    stop                            ``S``
 to parent  what the sandbox applied        ``T`` + UTF-8 JSON (before the submission loads)
 to parent  loaded                          ``R``
-to parent  action                          ``A`` + 4 x float64 (LE): exactly 33 bytes
+to parent  action                          ``A`` + u32 step + 4 x float64: exactly 37 bytes
 to parent  error                           ``E`` + UTF-8 reason, at most :data:`MAX_REASON`
 =========  ==============================  ===========================================
 """
@@ -37,11 +38,13 @@ import ctypes
 import json
 import os
 import re
+import signal
+import socket
 import struct
 import sys
+import time
 import traceback
 import unicodedata
-from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -58,6 +61,9 @@ __all__ = [
     "load_policy",
     "main",
     "parse_reply",
+    "parse_status",
+    "recv_frame",
+    "send_frame",
 ]
 
 MAX_MESSAGE = 16 * 1024  # bytes: the largest frame the evaluator reads; a larger one is a policy error
@@ -95,38 +101,87 @@ def clean_reason(raw: bytes | str, limit: int = 500) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def encode_observation(obs: np.ndarray, episode_start: bool) -> bytes:
-    """Return the frame of one observation."""
+_HEADER = struct.Struct("<I")
+_STEP = struct.Struct("<I")
+
+
+def send_frame(sock: socket.socket, payload: bytes, deadline: float | None = None) -> None:
+    """Send one frame; by ``deadline`` (``time.monotonic()``) or raise TimeoutError."""
+    _until(sock, deadline)
+    sock.sendall(_HEADER.pack(len(payload)) + payload)
+
+
+def recv_frame(sock: socket.socket, limit: int | None = None, deadline: float | None = None) -> bytes:
+    """Return one whole frame; raise EOFError, TimeoutError, or ProtocolError if over ``limit`` bytes."""
+    (size,) = _HEADER.unpack(_recv_exactly(sock, _HEADER.size, deadline))
+    if limit is not None and size > limit:
+        raise ProtocolError(f"a message of {size} bytes, over {limit}")
+    return _recv_exactly(sock, size, deadline)
+
+
+def _until(sock: socket.socket, deadline: float | None) -> None:
+    if deadline is None:
+        sock.settimeout(None)
+        return
+    left = deadline - time.monotonic()
+    if left <= 0:
+        raise TimeoutError
+    sock.settimeout(left)
+
+
+def _recv_exactly(sock: socket.socket, size: int, deadline: float | None) -> bytes:
+    parts, got = [], 0
+    while got < size:
+        _until(sock, deadline)
+        chunk = sock.recv(min(size - got, 1 << 16))
+        if not chunk:
+            raise EOFError("the channel closed" + (" inside a message" if got else ""))
+        parts.append(chunk)
+        got += len(chunk)
+    return b"".join(parts)
+
+
+def encode_observation(obs: np.ndarray, episode_start: bool, step: int) -> bytes:
+    """Return the frame of one observation, numbered ``step``."""
     values = np.ascontiguousarray(obs, dtype="<f8").ravel()
-    return b"O" + struct.pack("<B", bool(episode_start)) + values.tobytes()
+    return b"O" + _STEP.pack(step) + struct.pack("<B", bool(episode_start)) + values.tobytes()
 
 
-def parse_reply(frame: bytes) -> tuple[str, Any]:
+def parse_reply(frame: bytes, step: int | None = None) -> tuple[str, Any]:
     """Return (kind, payload) of a frame from the policy process; raise ProtocolError otherwise.
 
-    ``action``: a float64 array of shape (4,), any values (the caller validates them); ``error``:
-    a cleaned reason; ``status``: a dict; ``ready``: None.
+    ``action``: a float64 array of shape (4,), any values (the caller validates them), which must
+    answer ``step``; ``error``: a cleaned reason; ``status``: the raw JSON bytes (see
+    :func:`parse_status`); ``ready``: None.
     """
     if not frame:
         raise ProtocolError("an empty message")
     kind, body = frame[:1], frame[1:]
     if kind == b"A":
-        if len(body) != 8 * ACTION_SIZE:
-            raise ProtocolError(f"an action message of {len(body)} bytes, expected {8 * ACTION_SIZE}")
-        return "action", np.frombuffer(body, dtype="<f8").astype(np.float64)
+        if len(body) != _STEP.size + 8 * ACTION_SIZE:
+            raise ProtocolError(f"an action message of {len(frame)} bytes, expected {1 + _STEP.size + 32}")
+        (answered,) = _STEP.unpack(body[: _STEP.size])
+        if step is not None and answered != step:
+            raise ProtocolError(f"an action for step {answered} when step {step} was asked")
+        return "action", np.frombuffer(body[_STEP.size :], dtype="<f8").astype(np.float64)
     if kind == b"E":
         return "error", clean_reason(body[: MAX_REASON + 4])
     if kind == b"R" and not body:
         return "ready", None
     if kind == b"T":
-        try:
-            status = json.loads(body.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError):
-            raise ProtocolError("a sandbox status that is not JSON") from None
-        if not isinstance(status, dict):
-            raise ProtocolError("a sandbox status that is not an object")
-        return "status", status
+        return "status", body
     raise ProtocolError(f"an unknown message (kind byte {frame[:1]!r}, {len(frame)} bytes)")
+
+
+def parse_status(body: bytes) -> dict[str, Any]:
+    """Return the sandbox status of a ``T`` message; raise ProtocolError if it is not a JSON object."""
+    try:
+        status = json.loads(body.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        raise ProtocolError("a sandbox status that is not JSON") from None
+    if not isinstance(status, dict):
+        raise ProtocolError("a sandbox status that is not an object")
+    return status
 
 
 def command(fd: int) -> list[str]:
@@ -146,6 +201,7 @@ def command(fd: int) -> list[str]:
 _CLONE_NEWNS, _CLONE_NEWUTS, _CLONE_NEWIPC = 0x00020000, 0x04000000, 0x08000000
 _CLONE_NEWUSER, _CLONE_NEWPID, _CLONE_NEWNET = 0x10000000, 0x20000000, 0x40000000
 _MS_NOSUID, _MS_NODEV, _MS_NOEXEC, _MS_REC, _MS_PRIVATE = 2, 4, 8, 0x4000, 1 << 18
+_PR_SET_PDEATHSIG = 1
 
 
 def _libc() -> ctypes.CDLL:
@@ -229,19 +285,32 @@ def _clean_up(config: dict[str, Any], evaluator: int) -> None:
             pass  # the evaluator's close() removes what is left
 
 
-def _isolate(config: dict[str, Any], conn: Connection, status: dict[str, Any]) -> None:
-    """Join the cgroups, enter the namespaces; in the intermediate process, wait and exit."""
+def _isolate(config: dict[str, Any], sock: socket.socket, status: dict[str, Any]) -> None:
+    """Join the cgroups, enter the namespaces and fork; the intermediate waits, cleans up and exits.
+
+    The child (PID 1 of the new namespaces, where they could be made) is single-threaded, as fork
+    leaves it: Landlock and the capability drop bind the calling thread only, and threads the
+    libraries started before (OpenBLAS's) stay in the intermediate. The intermediate ends the
+    child if the evaluator dies (its parent-death signal), and the child dies with the intermediate.
+    """
     if config.get("cgroups"):
         status["cgroups"] = _join_cgroups(list(config["cgroups"]))
-    if not _unshare(status):
-        return
+    namespaced = _unshare(status)
     evaluator = os.getppid()
     pid = os.fork()
-    if pid != 0:  # the intermediate: it keeps nothing of the submission's, waits, then cleans up
-        conn.close()
+    libc = _libc()
+    if pid != 0:  # the intermediate: it keeps nothing of the submission's
+        sock.close()
+        signal.signal(signal.SIGTERM, lambda *_: os.kill(pid, signal.SIGKILL))
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != evaluator:  # the evaluator died before the line above
+            os.kill(pid, signal.SIGKILL)
         _, wait_status = os.waitpid(pid, 0)
         _clean_up(config, evaluator)
         os._exit(os.waitstatus_to_exitcode(wait_status) & 0xFF)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if not namespaced:
+        return
     try:
         _inside_namespaces(config["sandbox"]["write_dir"], int(config["tmpfs_bytes"]), status)
     except OSError as err:
@@ -256,7 +325,7 @@ def _error_frame(reason: str) -> bytes:
     return b"E" + clean_reason(reason, MAX_REASON).encode("utf-8")[:MAX_REASON]
 
 
-def _action_frame(action: Any) -> bytes:
+def _action_frame(action: Any, step: bytes) -> bytes:
     """Return the frame of a policy's action; raise _BadAction naming what is wrong with it."""
     try:
         values = np.asarray(action, dtype=np.float64)
@@ -264,33 +333,34 @@ def _action_frame(action: Any) -> bytes:
         raise _BadAction(f"returned a non-numeric action ({type(action).__name__}: {err})") from None
     if values.shape != (ACTION_SIZE,):
         raise _BadAction(f"returned an action of shape {values.shape}, expected ({ACTION_SIZE},)")
-    return b"A" + values.astype("<f8").tobytes()
+    return b"A" + step + values.astype("<f8").tobytes()
 
 
-def _serve(conn: Connection, policy: Any, n_obs: int) -> None:
+def _serve(sock: socket.socket, policy: Any, n_obs: int) -> None:
     state: Any = None
-    expected = 2 + 8 * n_obs
+    expected = 1 + _STEP.size + 1 + 8 * n_obs
     while True:
         try:
-            frame = conn.recv_bytes()
+            frame = recv_frame(sock)
         except (EOFError, OSError):
             return
         if frame[:1] != b"O" or len(frame) != expected:  # a stop, or nothing the evaluator sends
             return
-        episode_start = bool(frame[1])
-        obs = np.frombuffer(frame[2:], dtype="<f8").astype(np.float64)
+        step = frame[1 : 1 + _STEP.size]
+        episode_start = bool(frame[1 + _STEP.size])
+        obs = np.frombuffer(frame[2 + _STEP.size :], dtype="<f8").astype(np.float64)
         try:
             if episode_start:
                 state = None
             action, state = policy.predict(
                 obs, state=state, episode_start=np.array([episode_start]), deterministic=True
             )
-            reply = _action_frame(action)
+            reply = _action_frame(action, step)
         except _BadAction as err:
             reply = _error_frame(str(err))
         except BaseException as err:  # the policy's fault, whatever it raised
             reply = _error_frame("predict raised " + traceback.format_exception_only(type(err), err)[-1])
-        conn.send_bytes(reply)
+        send_frame(sock, reply)
 
 
 class NormalizedModel:
@@ -367,8 +437,8 @@ def main(fd: int) -> None:
     """Run the policy process on channel ``fd``: confine, report, load, then answer observations."""
     from zoe_env.leaderboard import sandbox
 
-    conn = Connection(fd)
-    frame = conn.recv_bytes(1 << 20)
+    sock = socket.socket(fileno=fd)
+    frame = recv_frame(sock, 1 << 20)
     if frame[:1] != b"C":
         raise SystemExit("policy host: the first message must be the configuration")
     config = json.loads(frame[1:].decode("utf-8"))
@@ -377,18 +447,18 @@ def main(fd: int) -> None:
     confinement = sandbox.SandboxConfig(**config["sandbox"])
     try:
         if confinement.enabled:
-            _isolate(config, conn, status)
+            _isolate(config, sock, status)
         applied = sandbox.enter(confinement).as_dict()
     except BaseException as err:  # a sandbox that cannot be entered: nothing of the submission runs
-        conn.send_bytes(_error_frame(f"the sandbox could not be entered: {type(err).__name__}: {err}"))
+        send_frame(sock, _error_frame(f"the sandbox could not be entered: {type(err).__name__}: {err}"))
         return
     applied["problems"] = status.pop("problems", []) + applied.get("problems", [])
     applied.update(status)
-    conn.send_bytes(b"T" + json.dumps(applied, sort_keys=True).encode("utf-8"))
+    send_frame(sock, b"T" + json.dumps(applied, sort_keys=True).encode("utf-8"))
     try:
         policy = load_policy(config["spec"], config["track"])
     except BaseException as err:  # anything, including SystemExit from a submission
-        conn.send_bytes(_error_frame(f"loading failed: {type(err).__name__}: {err}"))
+        send_frame(sock, _error_frame(f"loading failed: {type(err).__name__}: {err}"))
         return
-    conn.send_bytes(b"R")
-    _serve(conn, policy, int(config["n_obs"]))
+    send_frame(sock, b"R")
+    _serve(sock, policy, int(config["n_obs"]))

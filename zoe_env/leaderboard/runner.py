@@ -134,7 +134,16 @@ class _TimedPolicy:
             )
         self.steps += 1
         start = bool(episode_start[0]) if episode_start is not None else False
-        return self.process.act(obs, episode_start=start).astype("float32"), None
+        try:
+            action = self.process.act(obs, episode_start=start)
+        except PolicyFailure:
+            raise
+        except Exception as err:  # whatever the reply did to the evaluator's side is the policy's fault
+            self.process.close()
+            raise PolicyFailure(
+                f"the evaluator could not use the policy's reply ({type(err).__name__})"
+            ) from None
+        return action.astype("float32"), None
 
 
 def _env(case: Case, track: str) -> Any:

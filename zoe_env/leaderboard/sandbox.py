@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ETC_READ", "SandboxConfig", "enter", "probe", "read_paths"]
+__all__ = ["ETC_READ", "SandboxConfig", "enter", "probe", "read_paths", "seccomp_program"]
 
 # What of /etc a policy may read: what the dynamic loader, the C library and Python's standard
 # library open (found by tracing a residual agent's load). Not /etc itself: shadow, ssh keys and
@@ -86,11 +86,35 @@ _FILE_RIGHTS = _FS["execute"] | _FS["write_file"] | _FS["read_file"] | _FS["trun
 _NET_BIND_TCP, _NET_CONNECT_TCP = 1 << 0, 1 << 1  # ABI 4
 _SCOPE_ABSTRACT_UNIX, _SCOPE_SIGNAL = 1 << 0, 1 << 1  # ABI 6
 _PR_SET_NO_NEW_PRIVS, _PR_SET_SECCOMP, _SECCOMP_MODE_FILTER = 38, 22, 2
-# seccomp: the audit architecture and the socket-making syscalls, per machine
-_ARCH = {
-    "x86_64": (0xC000003E, (41, 53, 425)),  # socket, socketpair, io_uring_setup
-    "aarch64": (0xC00000B7, (198, 199, 425)),
+# seccomp, per machine: the audit architecture and the syscalls refused with EPERM, by what they
+# would reach that Landlock does not govern. socket making: any socket at all (the policy keeps
+# only the channel it was given). metadata: a uid-0 process owns root's files, so without a
+# capability it may still chmod, utime or set xattrs on any of them. keys: the kernel keyrings it
+# shares with the evaluator. namespaces: new ones (and the powers inside them). watches: inotify
+# and fanotify on folders it cannot read. Plus clone3 (ENOSYS, so the C library falls back to
+# clone) and clone with a namespace flag (EPERM).
+_SYSCALLS = {
+    "x86_64": {
+        "socket": (41, 53, 425, 426, 427),  # socket, socketpair, io_uring_setup/enter/register
+        "metadata": (90, 91, 92, 93, 94, 132, 235, 260, 261, 268, 280, 452),  # chmod, chown, utime..
+        "xattrs": (188, 189, 190, 197, 198, 199, 463, 466),  # set-, lset-, fset-, remove-..xattr(at)
+        "keys": (248, 249, 250),  # add_key, request_key, keyctl
+        "namespaces": (272, 308),  # unshare, setns
+        "watches": (253, 254, 294, 300),  # inotify_init, inotify_add_watch, inotify_init1, fanotify_init
+        "kernel": (298, 321, 323),  # perf_event_open, bpf, userfaultfd
+    },
+    "aarch64": {
+        "socket": (198, 199, 425, 426, 427),
+        "metadata": (52, 53, 54, 55, 88, 452),
+        "xattrs": (5, 6, 7, 14, 15, 16, 463, 466),
+        "keys": (217, 218, 219),
+        "namespaces": (97, 268),
+        "watches": (26, 27, 262),
+        "kernel": (241, 280, 282),
+    },
 }
+_ARCH = {"x86_64": (0xC000003E, 56, 435), "aarch64": (0xC00000B7, 220, 435)}  # audit arch, clone, clone3
+_CLONE_NAMESPACES = 0x7E020080  # CLONE_NEWNS, NEWCGROUP, NEWUTS, NEWIPC, NEWUSER, NEWPID, NEWNET, NEWTIME
 _X32_BIT = 0x40000000  # x86_64's x32 ABI: its numbers carry this bit
 
 
@@ -161,7 +185,10 @@ def read_paths(extra: Iterable[str] = ()) -> tuple[str, ...]:
     paths.add(str(assets.model_dir()))
     paths.add(str(baselines_dir()))
     # the system's libraries and what they read (devices, CPU counts, locales), never /home or /root
-    paths.update(("/usr", "/lib", "/lib64", "/bin", "/proc", "/sys"))
+    # of /sys, what CPU and memory counts are read from (not the cgroups, devices, network)
+    paths.update(
+        ("/usr", "/lib", "/lib64", "/bin", "/proc", "/sys/devices/system/cpu", "/sys/devices/system/node")
+    )
     paths.update(f"/dev/{name}" for name in ("null", "urandom", "random", "zero"))
     paths.update(f"/etc/{name}" for name in ETC_READ)
     paths.update(extra)
@@ -224,26 +251,43 @@ def _landlock(config: SandboxConfig, abi: int, status: SandboxStatus) -> None:
         status.signals = "landlock scope: no process outside the sandbox"
 
 
+def seccomp_program(machine: str) -> list[tuple[int, int, int, int]]:
+    """Return the BPF program of the seccomp filter for ``machine`` (classic BPF instructions)."""
+    arch, clone, clone3 = _ARCH[machine]
+    denied = sorted({nr for group in _SYSCALLS[machine].values() for nr in group})
+    eperm, enosys, allow = 0x00050000 | 1, 0x00050000 | 38, 0x7FFF0000  # SECCOMP_RET_ERRNO | errno
+    ld, jeq, jge, jset, ret = 0x20, 0x15, 0x35, 0x45, 0x06  # LD|W|ABS, JMP|JEQ|K, JGE|K, JSET|K, RET|K
+    # the tail, at fixed offsets from the end: [ALLOW, EPERM, ENOSYS, ld flags, jset -> EPERM, ALLOW]
+    body: list[tuple[int, int, int, int]] = [
+        (ld, 0, 0, 4),  # seccomp_data.arch
+        (jeq, 1, 0, arch),
+        (ret, 0, 0, eperm),  # another architecture's syscall: refused
+        (ld, 0, 0, 0),  # seccomp_data.nr
+    ]
+    checks = [(jge, _X32_BIT, "eperm")] + [(jeq, nr, "eperm") for nr in denied]
+    checks += [(jeq, clone3, "enosys"), (jeq, clone, "clone")]
+    tail = [
+        (ret, 0, 0, allow),  # 0: allow
+        (ret, 0, 0, eperm),  # 1: eperm
+        (ret, 0, 0, enosys),  # 2: enosys
+        (ld, 0, 0, 16),  # 3: clone: the low 32 bits of its flags (seccomp_data.args[0])
+        (jset, 0, 1, _CLONE_NAMESPACES),  # 4: a namespace flag: refused
+        (ret, 0, 0, eperm),  # 5
+        (ret, 0, 0, allow),  # 6
+    ]
+    where = {"eperm": 1, "enosys": 2, "clone": 3}
+    for k, (code, value, target) in enumerate(checks):
+        after = len(checks) - k - 1  # checks still to come after this one
+        body.append((code, after + where[target], 0, value))
+    return body + tail
+
+
 def _seccomp(status: SandboxStatus) -> None:
     machine = platform.machine()
     if machine not in _ARCH:
         status.problems.append(f"seccomp: no filter for {machine}")
         return
-    arch, numbers = _ARCH[machine]
-    errno_eperm = 0x00050000 | 1  # SECCOMP_RET_ERRNO | EPERM
-    allow = 0x7FFF0000  # SECCOMP_RET_ALLOW
-    ld, jeq, jge, ret = 0x20, 0x15, 0x35, 0x06  # BPF_LD|W|ABS, JMP|JEQ|K, JMP|JGE|K, RET|K
-    n = len(numbers)
-    program = [
-        (ld, 0, 0, 4),  # seccomp_data.arch
-        (jeq, 1, 0, arch),  # native: go on; else refuse
-        (ret, 0, 0, errno_eperm),
-        (ld, 0, 0, 0),  # seccomp_data.nr
-        (jge, n + 1, 0, _X32_BIT),  # an x32 syscall: refuse
-        *[(jeq, n - k, 0, nr) for k, nr in enumerate(numbers)],
-        (ret, 0, 0, allow),
-        (ret, 0, 0, errno_eperm),
-    ]
+    program = seccomp_program(machine)
     filters = b"".join(struct.pack("<HBBI", *insn) for insn in program)
     buf = ctypes.create_string_buffer(filters, len(filters))
     prog = struct.pack("<HxxxxxxQ", len(program), ctypes.addressof(buf))
@@ -254,7 +298,8 @@ def _seccomp(status: SandboxStatus) -> None:
     if libc.prctl(_PR_SET_SECCOMP, _SECCOMP_MODE_FILTER, prog_buf, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_SECCOMP) failed")
     status.seccomp = (
-        "socket(), socketpair() and io_uring_setup() refused; foreign-architecture syscalls refused"
+        "refused: making sockets, changing files' modes, owners, times and xattrs, the kernel keyrings, "
+        "new namespaces, inotify and fanotify, bpf, perf events, userfaultfd, foreign-architecture calls"
     )
     if status.network == "not restricted":
         status.network = "seccomp: no socket can be made"
@@ -315,6 +360,9 @@ def enter(config: SandboxConfig) -> SandboxStatus:
     if sys.platform != "linux":
         status.problems.append(f"{sys.platform}: no Landlock or seccomp; rlimits only")
         return status
+    threads = int(Path("/proc/self/status").read_text().split("Threads:")[1].split()[0])
+    if threads != 1:  # Landlock, the capability drop and this seccomp filter bind the calling thread
+        raise OSError(0, f"the process has {threads} threads; the sandbox must be entered by its only one")
     _drop_capabilities(status)
     abi = landlock_abi()
     if abi > 0:

@@ -26,6 +26,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -35,7 +36,6 @@ import tempfile
 import time
 import uuid
 from dataclasses import dataclass
-from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -163,31 +163,56 @@ def _declarations(source: str, where: str) -> tuple[tuple[str, ...], bool]:
     return tuple(tracks), feedforward_only
 
 
+_NAME = re.compile(r"[A-Za-z0-9_.:+-]{1,64}")
+
+
+def _own_file(path: Path, what: str = "submission file") -> Path:
+    """Return ``path`` resolved: one of a submission's own regular files, never a symbolic link.
+
+    The policy may read its own files; a link would make that any file the link names.
+    """
+    if path.is_symlink():
+        raise ValueError(f"{what} {path} is a symbolic link: give the file itself")
+    if not path.is_file():
+        raise ValueError(f"{what} not found: {path}")
+    return path.resolve()
+
+
+def _named(sub: Submission) -> Submission:
+    if not _NAME.fullmatch(sub.name):
+        raise ValueError(
+            f"a submission's name (its file's stem, or folder) is up to 64 letters, digits and _ . : + -, "
+            f"got {sub.name.encode('unicode_escape').decode()!r}"
+        )
+    return sub
+
+
 def parse_submission(spec: str) -> Submission:
     """Return the :class:`Submission` for ``spec``; raise ValueError naming what is wrong."""
+    return _named(_parse(spec))
+
+
+def _parse(spec: str) -> Submission:
     base = package_hash()
     if spec.startswith("sb3:"):
         parts = spec.split(":")
         if len(parts) not in (3, 4) or not parts[1] or not parts[2]:
             raise ValueError(f"an SB3 submission is sb3:ALGO:PATH.zip[:TRACK], got {spec!r}")
-        path = Path(parts[2])
-        if not path.is_file():
-            raise ValueError(f"SB3 model file not found: {path}")
+        path = _own_file(Path(parts[2]), "SB3 model file")
         track = parts[3] if len(parts) == 4 else "path_following"
         if track not in TRACK_NAMES:
             raise ValueError(f"an SB3 submission's TRACK must be one of {TRACK_NAMES}, got {track!r}")
         digest = hashlib.sha256(_model_bytes(path) + base.encode()).hexdigest()
         stats = path.with_name(NORMALIZATION_FILE)
-        files = (str(path.resolve()),) + ((str(stats.resolve()),) if stats.is_file() else ())
+        has_stats = stats.is_file() or stats.is_symlink()
+        files = (str(path),) + ((str(_own_file(stats, "SB3 normalisation file")),) if has_stats else ())
         resolved = f"sb3:{parts[1]}:{path.resolve()}:{track}"
         return Submission(f"{parts[1].lower()}:{path.stem}", resolved, digest[:16], (track,), False, files)
     if spec.startswith("residual:"):
         return _parse_residual(spec, base)
     path = Path(spec)
     if path.suffix == ".py":
-        if not path.is_file():
-            raise ValueError(f"submission file not found: {path}")
-        origin = path.resolve()
+        origin = _own_file(path)
         name, loader = path.stem, str(origin)
     else:
         try:
@@ -212,12 +237,11 @@ def _parse_residual(spec: str, base: str) -> Submission:
     from zoe_env.residual import CONFIG_FILE, MODEL_FILE, ResidualConfig, find_agent
 
     folder = find_agent(spec.split(":", 1)[1])
+    own = [_own_file(folder / CONFIG_FILE, "agent file"), _own_file(folder / MODEL_FILE, "agent file")]
+    stats = folder / NORMALIZATION_FILE
+    if stats.is_file() or stats.is_symlink():
+        own.append(_own_file(stats, "agent file"))
     config = ResidualConfig.load(folder)
-    if not (folder / MODEL_FILE).is_file():
-        raise ValueError(f"{folder}: the agent's {MODEL_FILE} is missing")
-    own = [folder / CONFIG_FILE, folder / MODEL_FILE]
-    if (folder / NORMALIZATION_FILE).is_file():
-        own.append(folder / NORMALIZATION_FILE)
     base_source = baselines_dir() / f"{config.base}.py"  # the base is part of what the agent is
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*own, base_source]) + base.encode())
     files = tuple(str(p.resolve()) for p in [*own, base_source])
@@ -318,7 +342,8 @@ class PolicyProcess:
         self.budget = budget
         self.spent = 0.0  # seconds its predict() calls took, over every start
         self._proc: subprocess.Popen[bytes] | None = None
-        self._conn: Connection | None = None
+        self._sock: socket.socket | None = None
+        self._steps = 0  # the step number of the last observation sent
         self._write_dir: str | None = None
         self._cgroups: list[Path] = []
 
@@ -371,11 +396,16 @@ class PolicyProcess:
             )
         finally:
             child.close()
-        self._conn = Connection(parent.detach())
-        self._conn.send_bytes(b"C" + json.dumps(config).encode("utf-8"))
+        self._sock = parent
+        self._steps = 0
+        self._send(b"C" + json.dumps(config).encode("utf-8"), self.load_timeout, "loading")
         kind, payload = self._receive(self.load_timeout, "loading")
         if kind == "status":
-            self.sandbox_status = payload
+            try:
+                self.sandbox_status = policy_host.parse_status(payload)
+            except policy_host.ProtocolError as err:
+                self.close()
+                raise PolicyFailure(f"sent {err}") from None
             kind, payload = self._receive(self.load_timeout, "loading")
         if kind != "ready":
             self.close()
@@ -395,29 +425,39 @@ class PolicyProcess:
             )
         return PolicyFailure(f"the policy process died (exit code {code})")
 
-    def _receive(self, timeout: float, what: str) -> tuple[str, Any]:
-        from zoe_env.leaderboard.policy_host import MAX_MESSAGE, ProtocolError, parse_reply
+    def _send(self, frame: bytes, timeout: float, what: str) -> None:
+        from zoe_env.leaderboard.policy_host import send_frame
 
-        assert self._conn is not None
+        assert self._sock is not None
         try:
-            ready = self._conn.poll(timeout)
-        except (EOFError, OSError):
-            raise self._died() from None
-        if not ready:
+            send_frame(self._sock, frame, time.monotonic() + timeout)
+        except TimeoutError:  # it does not read what it is sent
             self.close()
-            raise PolicyFailure(f"timeout: {what} took longer than {timeout:g} s")
-        try:
-            frame = self._conn.recv_bytes(MAX_MESSAGE)
-        except (EOFError, ConnectionError):
+            raise PolicyFailure(f"timeout: {what} took longer than {timeout:g} s (it read nothing)") from None
+        except OSError:
             raise self._died() from None
-        except OSError:  # multiprocessing's "bad message length": over MAX_MESSAGE
-            self.close()
-            raise PolicyFailure(f"sent a message over {MAX_MESSAGE} bytes") from None
+
+    def _receive(self, timeout: float, what: str, step: int | None = None) -> tuple[str, Any]:
+        """Return the next message, read whole within ``timeout``; any fault is a PolicyFailure."""
+        from zoe_env.leaderboard.policy_host import MAX_MESSAGE, ProtocolError, parse_reply, recv_frame
+
+        assert self._sock is not None
         try:
-            return parse_reply(frame)
+            frame = recv_frame(self._sock, MAX_MESSAGE, time.monotonic() + timeout)
+            return parse_reply(frame, step)
+        except TimeoutError:
+            self.close()
+            raise PolicyFailure(f"timeout: {what} took longer than {timeout:g} s") from None
+        except EOFError as err:
+            if "inside" in str(err):
+                self.close()
+                raise PolicyFailure("closed the channel inside a message") from None
+            raise self._died() from None
         except ProtocolError as err:
             self.close()
             raise PolicyFailure(f"sent {err}") from None
+        except OSError:
+            raise self._died() from None
 
     def act(self, obs: np.ndarray, episode_start: bool) -> np.ndarray:
         """Return the policy's action for ``obs``, validated: shape (4,), finite as float32."""
@@ -428,14 +468,12 @@ class PolicyProcess:
             raise PolicyFailure(f"timeout: the entry's time budget of {self.budget:g} s is spent")
         if self._proc is None or self._proc.poll() is not None:
             self.start()
-        assert self._conn is not None
+        self._steps += 1
         started = time.perf_counter()
         try:
-            self._conn.send_bytes(encode_observation(obs, episode_start))
-        except OSError:
-            raise self._died() from None
-        try:
-            kind, payload = self._receive(self.step_timeout, "one predict() call")
+            what = "one predict() call"
+            self._send(encode_observation(obs, episode_start, self._steps), self.step_timeout, what)
+            kind, payload = self._receive(self.step_timeout, what, self._steps)
         finally:
             self.spent += time.perf_counter() - started
         if kind == "error":
@@ -457,11 +495,13 @@ class PolicyProcess:
 
     def close(self) -> None:
         """Stop the process and everything it started; remove its private folder and cgroups."""
-        if self._conn is not None:
-            with contextlib.suppress(OSError):
-                self._conn.send_bytes(b"S")
-            self._conn.close()
-            self._conn = None
+        from zoe_env.leaderboard import policy_host
+
+        if self._sock is not None:
+            with contextlib.suppress(OSError):  # a stop it may never read: a short wait, then the kill
+                policy_host.send_frame(self._sock, b"S", time.monotonic() + 0.2)
+            self._sock.close()
+            self._sock = None
         if self._proc is not None:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self._proc.wait(timeout=1.0)
