@@ -26,8 +26,7 @@ POOL = Path(__file__).resolve().parents[1] / "tests" / "data" / "audit-episodes.
 
 
 def collect(per_stratum: int, workers: int | None, db: str) -> dict[str, Any]:
-    """Run the default entries on tuning seeds; return {track: {entry: scores}, "strata": labels}."""
-    from zoe_env.leaderboard import report
+    """Run the default entries on tuning seeds; return their pool of per-episode scores."""
     from zoe_env.leaderboard.entries import default_specs
     from zoe_env.leaderboard.runner import evaluate, plan, progress_bar
     from zoe_env.leaderboard.store import Store
@@ -41,6 +40,16 @@ def collect(per_stratum: int, workers: int | None, db: str) -> dict[str, Any]:
     evaluate(plan(subs, suite, store, episodes, purpose="evaluate"), store, workers, None, progress_bar())
     rows = store.rows(suite.version, {s.name: s.code_hash for s in subs}, purpose="evaluate")
     store.close()
+    return pool_from_rows(suite, subs, rows, per_stratum)
+
+
+def pool_from_rows(
+    suite: Any, subs: list[Any], rows: list[dict[str, Any]], per_stratum: int
+) -> dict[str, Any]:
+    """Return the pool of per-episode scores of ``subs`` (by name) on ``suite``'s episodes."""
+    from zoe_env.leaderboard import report
+    from zoe_env.leaderboard.suite import TUNING_BASES
+
     out: dict[str, Any] = {
         "suite": suite.name,
         "tuning_base": TUNING_BASES["audit"],
@@ -53,7 +62,8 @@ def collect(per_stratum: int, workers: int | None, db: str) -> dict[str, Any]:
         for sub in subs:
             if track not in sub.scored_tracks(suite.tracks):
                 continue
-            measured = report.entry_track(suite, track, sub, rows)
+            mine = [r for r in rows if r["entry"] == sub.name]
+            measured = report.entry_track(suite, track, sub, mine)
             if measured is not None:
                 scores[sub.name] = [round(float(s), 6) for s in measured["scores"]]
         out["tracks"][track] = scores
@@ -65,13 +75,14 @@ def load_pool(path: Path = POOL) -> dict[str, Any]:
     return dict(json.loads(path.read_text()))
 
 
-def cheat_shift(scores: np.ndarray, points: float) -> np.ndarray:
-    """Return the scores of an entry that gains ``points`` on every episode it knows (capped at 1)."""
-    return np.minimum(scores + points / 100.0, 1.0)
+def cheat_shift(scores: np.ndarray, points: float, room: float) -> np.ndarray:
+    """Return the scores of an entry that closes the same share of every known episode's gap to a
+    perfect score, the share that gains ``points`` on average where the mean gap is ``room``."""
+    return scores + min(points / 100.0 / room, 1.0) * (1.0 - scores)
 
 
 def cheat_perfect_or_fail(rng: np.random.Generator, n: int, perfect: float = 0.8) -> np.ndarray:
-    """Return the scores of an entry perfect on a share ``perfect`` of the episodes it knows, failing the rest."""
+    """Return the scores of an entry perfect on a share ``perfect`` of the episodes it knows, else failing."""
     return (rng.random(n) < perfect).astype(float)
 
 
@@ -94,8 +105,8 @@ def simulate(
         for name in entries:
             cases.append((track, name, "honest", None))
         if "heading_pi" in entries:
-            for points in (4.0, 8.0, 11.0, 16.0):
-                cases.append((track, "heading_pi", f"+{points:g} points", points))
+            for points in (4.0, 8.0, 12.0):
+                cases.append((track, "heading_pi", f"cheats by {points:g} points", points))
         if "kinematic_3d" in entries and track == "feedforward":
             cases.append((track, "kinematic_3d", "perfect on 80 %, failing 20 %", "pof"))
     out = []
@@ -112,7 +123,7 @@ def simulate(
                 fresh_idx += list(idx[fixed_per_stratum : fixed_per_stratum + fresh_per_stratum])
             fixed = own[fixed_idx].copy()
             if isinstance(how, float):
-                fixed = cheat_shift(fixed, how)
+                fixed = cheat_shift(fixed, how, float(np.mean(1.0 - own)))
             elif how == "pof":
                 fixed = cheat_perfect_or_fail(rng, len(fixed_idx))
             result = audit_test(
@@ -140,6 +151,30 @@ def simulate(
     return out
 
 
+def markdown(table: list[dict[str, Any]]) -> str:
+    """Return the simulation's table as docs/trust-model.md shows it."""
+    lines = [
+        "| track | entry | audited as | cheat (points) | fresh a stratum | flagged [95 % CI] |",
+        "|---|---|---|---:|---:|---:|",
+    ]
+    for row in table:
+        low, high = flag_interval(row)
+        lines.append(
+            f"| {row['track']} | {row['entry']} | {row['kind']} | {row['cheat_points']:.1f} | "
+            f"{row['fresh_per_stratum']} | {100 * row['flag_rate']:.1f} % "
+            f"[{100 * low:.1f}, {100 * high:.1f}] |"
+        )
+    return "\n".join(lines)
+
+
+def flag_interval(row: dict[str, Any]) -> tuple[float, float]:
+    """Return the 95 % Clopper-Pearson interval of a row's flag rate."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(round(row["flag_rate"] * row["audits"]), row["audits"]).proportion_ci(0.95)
+    return float(ci.low), float(ci.high)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="what", required=True)
@@ -148,8 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--workers", type=int)
     c.add_argument("--db", default="runs/audit-power.db")
     s = sub.add_parser("simulate", help="flag rates of the audit's rule on simulated audits")
-    s.add_argument("--audits", type=int, default=1000)
-    s.add_argument("--fresh", type=int, nargs="+", default=[1, 2, 3, 4, 6])
+    s.add_argument("--audits", type=int, default=500)
+    s.add_argument("--fresh", type=int, nargs="+", default=[1, 2, 3])
+    s.add_argument("--permutations", type=int, default=499)
     s.add_argument("--json", metavar="PATH")
     args = p.parse_args(argv)
     if args.what == "collect":
@@ -161,14 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     pool = load_pool()
     table = []
     for m in args.fresh:
-        table += simulate(pool, args.audits, m)
-    print("| track | entry | audited as | cheat (points) | fresh a stratum | flagged |")
-    print("|---|---|---|---|---|---|")
-    for row in table:
-        print(
-            f"| {row['track']} | {row['entry']} | {row['kind']} | {row['cheat_points']:.1f} | "
-            f"{row['fresh_per_stratum']} | {100 * row['flag_rate']:.1f} % |"
-        )
+        table += simulate(pool, args.audits, m, permutations=args.permutations)
+    print(markdown(table))
     if args.json:
         Path(args.json).write_text(json.dumps(table, indent=1) + "\n")
     return 0

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import pytest
+
 from zoe_env.leaderboard import audit, report
 from zoe_env.leaderboard.entries import baselines_dir
 from zoe_env.leaderboard.runner import evaluate, plan
@@ -68,6 +70,7 @@ def make_policy(observation_space, action_space):
 """
 
 
+@pytest.mark.slow  # a real fingerprinting cheater and two baselines through the whole pipeline
 def test_the_audit_flags_a_cheater_that_replays_the_public_seeds_and_not_the_baselines(tmp_path):
     suite = load_suite(str(SUITE))
     cheater = tmp_path / "cheater.py"
@@ -144,14 +147,15 @@ def test_the_audits_power_by_simulation_over_fresh_draws_of_tuning_episodes():
     import sys
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from benchmarks.audit_power import load_pool, simulate
+    from benchmarks.audit_power import flag_interval, load_pool, simulate
+    from zoe_env.leaderboard.scoring import AUDIT_ALPHA
 
     table = simulate(load_pool(), audits=300, fresh_per_stratum=audit.FRESH_PER_STRATUM, permutations=499)
     honest = [r for r in table if r["kind"] == "honest"]
     assert len(honest) >= 6  # every default entry on each track it is scored on
-    for row in honest:
-        assert row["flag_rate"] <= 0.05 + 0.02, row  # at most 5 %, with 300 draws' noise
-    eight = next(r for r in table if r["kind"] == "+8 points")
-    assert 6.0 <= eight["cheat_points"] <= 8.0 and eight["flag_rate"] >= 0.8, eight
+    for row in honest:  # consistent with the test's own bound (4 %), and under 5 % as measured
+        assert flag_interval(row)[0] <= AUDIT_ALPHA and row["flag_rate"] <= 0.05 + 0.01, row
+    eight = next(r for r in table if r["kind"] == "cheats by 8 points")
+    assert abs(eight["cheat_points"] - 8.0) < 0.5 and flag_interval(eight)[0] >= 0.8, eight
     pof = next(r for r in table if r["kind"].startswith("perfect"))
-    assert pof["flag_rate"] >= 0.8, pof
+    assert pof["cheat_points"] > 10 and flag_interval(pof)[0] >= 0.8, pof

@@ -30,7 +30,7 @@ __all__ = ["FRESH_PER_STRATUM", "choose", "fresh_episode", "make_salt", "plan_au
 # Fresh episodes per stratum: the fewest at which the audit's simulation
 # (benchmarks/audit_power.py, docs/trust-model.md) flags the cheats it is sized for in >= 80 % of
 # audits
-FRESH_PER_STRATUM = 3
+FRESH_PER_STRATUM = 2
 MAX_DRAWS = 8 * FRESH_PER_STRATUM  # fresh candidates tried per stratum before the audit gives up on it
 
 

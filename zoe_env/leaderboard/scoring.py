@@ -38,8 +38,9 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 # The fresh-seed audit: the false-flag rate it allows an honest entry (one-sided, both of its tests
-# together), and the label permutations that give each test's p-value
-AUDIT_ALPHA = 0.05
+# together; 4 %, under the 5 % it must not pass, so that no simulation's noise carries it over),
+# and the label permutations that give each test's p-value
+AUDIT_ALPHA = 0.04
 AUDIT_PERMUTATIONS = 1999
 Z_POWER_80 = 0.8416212335729143  # the standard normal's 80th percentile: 80 % power
 
