@@ -132,3 +132,20 @@ def test_the_stamp_moves_with_what_computes_scores_and_not_with_formatting():
     # a change to what an episode's failure is: other code
     changed = source.replace('return "missing"', 'return "absent"')
     assert changed != source and report.computing_code(changed) != base
+
+
+def test_the_trust_models_power_table_is_the_simulations():
+    import json
+    import sys
+
+    sys.path.insert(0, str(DOCS.parent))
+    from benchmarks.audit_power import markdown
+
+    table = json.loads((DOCS.parent / "benchmarks" / "audit_power.json").read_text())
+    text = (DOCS / "trust-model.md").read_text()
+    shown = text.split("<!-- audit power: generated -->\n", 1)[1].split(
+        "\n<!-- end of the audit power table -->"
+    )[0]
+    assert shown == markdown(table), (
+        "run: python benchmarks/audit_power.py simulate --audits 1000 --fresh 1 2 3"
+    )
