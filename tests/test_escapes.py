@@ -637,3 +637,97 @@ p.act(np.zeros({N_FF}), False)
     while (alive() or any(os.path.exists(p) for p in left)) and time.time() < deadline:
         time.sleep(0.05)
     assert not alive() and not [p for p in left if os.path.exists(p)]
+
+
+# -- found by a third attack: the OOM killer's choice, restarts, loading time, inode flags ----------
+
+
+def test_memory_the_policy_hides_from_its_rss_kills_the_policy_not_its_keeper(tmp_path):
+    spec = _policy(
+        tmp_path,
+        "memfd",
+        """
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, 0)  # no parent-death signal
+        os.setsid()
+        fd = os.memfd_create("fill")
+        while True:
+            os.write(fd, b"\\xab" * 65536)
+        """,
+    )
+    proc = PolicyProcess(spec, "feedforward", files=(spec,), memory_bytes=512 * 2**20, step_timeout=60.0)
+    with pytest.raises(PolicyFailure, match="out of memory"):
+        proc.act(np.zeros(N_FF), True)
+    host = proc._proc
+    assert host is None  # closed on the failure, never restarted behind the caller's back
+    groups = {str(p) for p in Path("/sys/fs/cgroup/memory").glob(f"zoe-policy-{os.getpid()}-*")}
+    assert not groups
+    proc.close()
+
+
+def test_a_policy_that_dies_between_calls_is_a_failure_and_leaves_nothing(tmp_path):
+    spec = _policy(tmp_path, "quitter", "import threading; threading.Timer(0.05, os._exit, (0,)).start()")
+    proc = PolicyProcess(spec, "feedforward", files=(spec,))
+    proc.act(np.zeros(N_FF), True)
+    time.sleep(0.5)
+    with pytest.raises(PolicyFailure, match="died"):
+        proc.act(np.zeros(N_FF), False)
+    proc.close()
+    mine = [
+        p
+        for r in ("/sys/fs/cgroup/memory", "/sys/fs/cgroup/pids")
+        for p in Path(r).glob(f"zoe-policy-{os.getpid()}-*")
+    ]
+    assert not mine
+
+
+def test_loading_time_counts_against_the_entrys_budget(tmp_path):
+    spec = _policy(tmp_path, "slowload", "", "time.sleep(1.0)\n")
+    proc = PolicyProcess(spec, "feedforward", files=(spec,), budget=0.5)
+    proc.act(np.zeros(N_FF), True)  # within budget when it began
+    assert proc.spent >= 1.0
+    with pytest.raises(PolicyFailure, match="time budget"):
+        proc.act(np.zeros(N_FF), False)
+    proc.close()
+
+
+def test_inode_flags_leases_and_a_million_files_are_refused(tmp_path):
+    spec = _policy(
+        tmp_path,
+        "inode",
+        f"""
+        out = []
+        fd = os.open({str(tmp_path / "inode.py")!r}, os.O_RDONLY)
+        for name, call in [("setflags", lambda: fcntl.ioctl(fd, 0x40086602, struct.pack("l", 0x40))),
+                           ("lease", lambda: fcntl.fcntl(fd, 1024, fcntl.F_RDLCK))]:
+            try:
+                call()
+                out.append(name + " ok")
+            except OSError as err:
+                out.append(f"{{name}} {{type(err).__name__}}")
+        made = 0
+        try:
+            for k in range(50_000):
+                open(f"f{{k}}", "w").close()
+                made += 1
+        except OSError as err:
+            out.append(f"files {{made}} {{type(err).__name__}}")
+        raise RuntimeError(" | ".join(out))
+        """,
+    )
+    reason = _failure(spec, step_timeout=60.0)
+    assert "setflags PermissionError" in reason and "lease PermissionError" in reason, reason
+    made = int(reason.split("files ")[1].split()[0])
+    assert made < policy_host.MAX_FILES and f"files {made} OSError" in reason, reason
+
+
+def test_a_submission_that_breaks_the_parser_is_refused_with_a_message(tmp_path):
+    deep = tmp_path / "deep.py"
+    deep.write_text("x = " + "+".join(["1"] * 200_000) + "\ndef make_policy(o, a):\n    return None\n")
+    with pytest.raises(ValueError, match="does not parse"):
+        parse_submission(str(deep))
+    long = tmp_path / "long.py"
+    long.write_text(f"TRACKS = ({'x' * 2000!r},)\ndef make_policy(o, a):\n    return None\n")
+    with pytest.raises(ValueError, match="TRACKS") as err:
+        parse_submission(str(long))
+    assert len(str(err.value)) < 300

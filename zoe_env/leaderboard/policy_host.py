@@ -34,6 +34,7 @@ to parent  error                           ``E`` + UTF-8 reason, at most :data:`
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import os
@@ -69,6 +70,7 @@ __all__ = [
 MAX_MESSAGE = 16 * 1024  # bytes: the largest frame the evaluator reads; a larger one is a policy error
 MAX_REASON = 1024  # bytes of an error's reason (UTF-8), cut by the host; the parent cuts again
 ACTION_SIZE = 4
+MAX_FILES = 10_000  # inodes of the private folder: a million empty files would make cleaning it slow
 # What the policy's environment holds, taken from the evaluator's where set: thread counts and the
 # numerical libraries' processor settings (results can depend on them), the locale. Nothing else
 # (no token, no path of the evaluator's) reaches a submission.
@@ -259,9 +261,10 @@ def _inside_namespaces(write_dir: str, tmpfs_bytes: int, status: dict[str, Any])
     """As PID 1 of the new namespaces: private mounts, a /proc of its own, a tmpfs private folder."""
     _mount("none", "/", None, _MS_REC | _MS_PRIVATE)
     _mount("proc", "/proc", "proc", _MS_NOSUID | _MS_NODEV | _MS_NOEXEC)
-    _mount("tmpfs", write_dir, "tmpfs", _MS_NOSUID | _MS_NODEV, f"size={tmpfs_bytes},mode=0700")
+    options = f"size={tmpfs_bytes},nr_inodes={MAX_FILES},mode=0700"
+    _mount("tmpfs", write_dir, "tmpfs", _MS_NOSUID | _MS_NODEV, options)
     status["proc"] = "its own: no process outside the sandbox is visible"
-    status["private_folder"] = f"tmpfs of {tmpfs_bytes} bytes, gone with the process"
+    status["private_folder"] = f"tmpfs of {tmpfs_bytes} bytes and {MAX_FILES} files, gone with the process"
 
 
 def _clean_up(config: dict[str, Any], evaluator: int) -> None:
@@ -277,12 +280,18 @@ def _clean_up(config: dict[str, Any], evaluator: int) -> None:
     if os.getppid() == evaluator:
         return
     for path in config.get("cgroups") or ():
-        try:
-            with open(os.path.join(os.path.dirname(path), "cgroup.procs"), "w") as fh:
-                fh.write(str(os.getpid()))  # back to the hierarchy's root, so the cgroup can go
+        with contextlib.suppress(OSError):  # what is left, the evaluator's close() removes
             os.rmdir(path)
-        except OSError:
-            pass  # the evaluator's close() removes what is left
+
+
+def _leave_cgroups(config: dict[str, Any]) -> None:
+    """Move the calling process back to the root of each hierarchy it joined."""
+    for path in config.get("cgroups") or ():
+        with (
+            contextlib.suppress(OSError),
+            open(os.path.join(os.path.dirname(path), "cgroup.procs"), "w") as fh,
+        ):
+            fh.write(str(os.getpid()))
 
 
 def _isolate(config: dict[str, Any], sock: socket.socket, status: dict[str, Any]) -> None:
@@ -301,6 +310,7 @@ def _isolate(config: dict[str, Any], sock: socket.socket, status: dict[str, Any]
     libc = _libc()
     if pid != 0:  # the intermediate: it keeps nothing of the submission's
         sock.close()
+        _leave_cgroups(config)  # so that the policy's memory can never get it killed
         signal.signal(signal.SIGTERM, lambda *_: os.kill(pid, signal.SIGKILL))
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
         if os.getppid() != evaluator:  # the evaluator died before the line above
@@ -309,6 +319,8 @@ def _isolate(config: dict[str, Any], sock: socket.socket, status: dict[str, Any]
         _clean_up(config, evaluator)
         os._exit(os.waitstatus_to_exitcode(wait_status) & 0xFF)
     libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    with open("/proc/self/oom_score_adj", "w") as fh:  # the policy, not a process outside, dies first
+        fh.write("1000")
     if not namespaced:
         return
     try:

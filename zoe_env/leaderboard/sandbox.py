@@ -114,6 +114,14 @@ _SYSCALLS = {
     },
 }
 _ARCH = {"x86_64": (0xC000003E, 56, 435), "aarch64": (0xC00000B7, 220, 435)}  # audit arch, clone, clone3
+# Calls refused by an argument's value (the low 32 bits of seccomp_data.args[k]): ioctl's inode
+# flags, fsxattr, version, encryption and verity requests (Landlock governs ioctl on devices
+# only, and uid 0 owns root's files), and fcntl's F_SETLEASE (a lease stalls other writers)
+_FILE_IOCTLS = (0x40086602, 0x40046602, 0x401C5820, 0x40087602, 0x40047602, 0x800C6613, 0x40806685)
+_BY_ARGUMENT = {
+    "x86_64": {16: (1, _FILE_IOCTLS), 72: (1, (1024,))},  # ioctl, fcntl
+    "aarch64": {29: (1, _FILE_IOCTLS), 25: (1, (1024,))},
+}
 _CLONE_NAMESPACES = 0x7E020080  # CLONE_NEWNS, NEWCGROUP, NEWUTS, NEWIPC, NEWUSER, NEWPID, NEWNET, NEWTIME
 _X32_BIT = 0x40000000  # x86_64's x32 ABI: its numbers carry this bit
 
@@ -257,29 +265,40 @@ def seccomp_program(machine: str) -> list[tuple[int, int, int, int]]:
     denied = sorted({nr for group in _SYSCALLS[machine].values() for nr in group})
     eperm, enosys, allow = 0x00050000 | 1, 0x00050000 | 38, 0x7FFF0000  # SECCOMP_RET_ERRNO | errno
     ld, jeq, jge, jset, ret = 0x20, 0x15, 0x35, 0x45, 0x06  # LD|W|ABS, JMP|JEQ|K, JGE|K, JSET|K, RET|K
-    # the tail, at fixed offsets from the end: [ALLOW, EPERM, ENOSYS, ld flags, jset -> EPERM, ALLOW]
-    body: list[tuple[int, int, int, int]] = [
+    # Assembled with labels: each jump names its target; offsets are resolved at the end.
+    code: list[tuple[int, str | int, str | int, int] | str] = [
         (ld, 0, 0, 4),  # seccomp_data.arch
-        (jeq, 1, 0, arch),
-        (ret, 0, 0, eperm),  # another architecture's syscall: refused
+        (jeq, 0, "eperm", arch),  # another architecture's syscall: refused
         (ld, 0, 0, 0),  # seccomp_data.nr
+        (jge, "eperm", 0, _X32_BIT),
+        *[(jeq, "eperm", 0, nr) for nr in denied],
+        (jeq, "enosys", 0, clone3),
+        (jeq, "clone", 0, clone),
+        *[(jeq, f"arg{nr}", 0, nr) for nr in _BY_ARGUMENT[machine]],
+        (ret, 0, 0, allow),
+        "clone",
+        (ld, 0, 0, 16),  # the low 32 bits of clone's flags (seccomp_data.args[0])
+        (jset, "eperm", "allow", _CLONE_NAMESPACES),
     ]
-    checks = [(jge, _X32_BIT, "eperm")] + [(jeq, nr, "eperm") for nr in denied]
-    checks += [(jeq, clone3, "enosys"), (jeq, clone, "clone")]
-    tail = [
-        (ret, 0, 0, allow),  # 0: allow
-        (ret, 0, 0, eperm),  # 1: eperm
-        (ret, 0, 0, enosys),  # 2: enosys
-        (ld, 0, 0, 16),  # 3: clone: the low 32 bits of its flags (seccomp_data.args[0])
-        (jset, 0, 1, _CLONE_NAMESPACES),  # 4: a namespace flag: refused
-        (ret, 0, 0, eperm),  # 5
-        (ret, 0, 0, allow),  # 6
-    ]
-    where = {"eperm": 1, "enosys": 2, "clone": 3}
-    for k, (code, value, target) in enumerate(checks):
-        after = len(checks) - k - 1  # checks still to come after this one
-        body.append((code, after + where[target], 0, value))
-    return body + tail
+    for nr, (arg, values) in _BY_ARGUMENT[machine].items():
+        code += [f"arg{nr}", (ld, 0, 0, 16 + 8 * arg)]
+        code += [(jeq, "eperm", 0, value) for value in values]
+        code.append((ret, 0, 0, allow))
+    code += ["allow", (ret, 0, 0, allow), "eperm", (ret, 0, 0, eperm), "enosys", (ret, 0, 0, enosys)]
+    labels: dict[str, int] = {}
+    program: list[tuple[int, str | int, str | int, int]] = []
+    for item in code:
+        if isinstance(item, str):
+            labels[item] = len(program)
+        else:
+            program.append(item)
+    out = []
+    for k, (op, jt, jf, value) in enumerate(program):
+        offsets = [labels[j] - k - 1 if isinstance(j, str) else j for j in (jt, jf)]
+        if not all(0 <= o < 256 for o in offsets):
+            raise ValueError("seccomp program: a jump out of range")
+        out.append((op, offsets[0], offsets[1], value))
+    return out
 
 
 def _seccomp(status: SandboxStatus) -> None:
@@ -298,8 +317,9 @@ def _seccomp(status: SandboxStatus) -> None:
     if libc.prctl(_PR_SET_SECCOMP, _SECCOMP_MODE_FILTER, prog_buf, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_SECCOMP) failed")
     status.seccomp = (
-        "refused: making sockets, changing files' modes, owners, times and xattrs, the kernel keyrings, "
-        "new namespaces, inotify and fanotify, bpf, perf events, userfaultfd, foreign-architecture calls"
+        "refused: making sockets, changing files' modes, owners, times, xattrs and inode flags, file "
+        "leases, the kernel keyrings, new namespaces, inotify and fanotify, bpf, perf events, "
+        "userfaultfd, foreign-architecture calls"
     )
     if status.network == "not restricted":
         status.network = "seccomp: no socket can be made"

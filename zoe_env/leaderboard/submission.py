@@ -119,8 +119,10 @@ def _declarations(source: str, where: str) -> tuple[tuple[str, ...], bool]:
     """Return (TRACKS, FEEDFORWARD_FIELDS_ONLY) declared in a submission's source; check make_policy."""
     try:
         tree = ast.parse(source, filename=where)
-    except SyntaxError as err:
+    except (SyntaxError, ValueError) as err:
         raise ValueError(f"submission {where} does not parse: {err}") from None
+    except (RecursionError, MemoryError):
+        raise ValueError(f"submission {where} does not parse: it nests too deeply") from None
     tracks: Any = TRACK_NAMES
     feedforward_only: Any = False
     has_factory = False
@@ -146,7 +148,7 @@ def _declarations(source: str, where: str) -> tuple[tuple[str, ...], bool]:
             value = node.value
             try:
                 literal = ast.literal_eval(value)
-            except ValueError:
+            except (ValueError, TypeError, SyntaxError, RecursionError, MemoryError):
                 raise ValueError(f"submission {where}: {target.id} must be a literal") from None
             if target.id == "TRACKS":
                 tracks = literal
@@ -157,7 +159,9 @@ def _declarations(source: str, where: str) -> tuple[tuple[str, ...], bool]:
     if isinstance(tracks, str):
         tracks = (tracks,)
     if not isinstance(tracks, list | tuple) or not tracks or any(t not in TRACK_NAMES for t in tracks):
-        raise ValueError(f"submission {where}: TRACKS must name some of {TRACK_NAMES}, got {tracks!r}")
+        shown = repr(tracks)
+        shown = shown if len(shown) <= 80 else shown[:77] + "..."
+        raise ValueError(f"submission {where}: TRACKS must name some of {TRACK_NAMES}, got {shown}")
     if not isinstance(feedforward_only, bool):
         raise ValueError(f"submission {where}: FEEDFORWARD_FIELDS_ONLY must be True or False")
     return tuple(tracks), feedforward_only
@@ -398,15 +402,16 @@ class PolicyProcess:
             child.close()
         self._sock = parent
         self._steps = 0
-        self._send(b"C" + json.dumps(config).encode("utf-8"), self.load_timeout, "loading")
-        kind, payload = self._receive(self.load_timeout, "loading")
+        deadline = time.monotonic() + self.load_timeout
+        self._send(b"C" + json.dumps(config).encode("utf-8"), deadline, "loading")
+        kind, payload = self._receive(deadline, "loading")
         if kind == "status":
             try:
                 self.sandbox_status = policy_host.parse_status(payload)
             except policy_host.ProtocolError as err:
                 self.close()
                 raise PolicyFailure(f"sent {err}") from None
-            kind, payload = self._receive(self.load_timeout, "loading")
+            kind, payload = self._receive(deadline, "loading")
         if kind != "ready":
             self.close()
             raise PolicyFailure(str(payload) if kind == "error" else f"loading: an unexpected {kind} message")
@@ -425,29 +430,30 @@ class PolicyProcess:
             )
         return PolicyFailure(f"the policy process died (exit code {code})")
 
-    def _send(self, frame: bytes, timeout: float, what: str) -> None:
+    def _send(self, frame: bytes, deadline: float, what: str) -> None:
         from zoe_env.leaderboard.policy_host import send_frame
 
         assert self._sock is not None
         try:
-            send_frame(self._sock, frame, time.monotonic() + timeout)
+            send_frame(self._sock, frame, deadline)
         except TimeoutError:  # it does not read what it is sent
             self.close()
-            raise PolicyFailure(f"timeout: {what} took longer than {timeout:g} s (it read nothing)") from None
+            raise PolicyFailure(f"timeout: {what} took longer than allowed (it read nothing)") from None
         except OSError:
             raise self._died() from None
 
-    def _receive(self, timeout: float, what: str, step: int | None = None) -> tuple[str, Any]:
-        """Return the next message, read whole within ``timeout``; any fault is a PolicyFailure."""
+    def _receive(self, deadline: float, what: str, step: int | None = None) -> tuple[str, Any]:
+        """Return the next message, read whole by ``deadline``; any fault is a PolicyFailure."""
         from zoe_env.leaderboard.policy_host import MAX_MESSAGE, ProtocolError, parse_reply, recv_frame
 
         assert self._sock is not None
         try:
-            frame = recv_frame(self._sock, MAX_MESSAGE, time.monotonic() + timeout)
+            frame = recv_frame(self._sock, MAX_MESSAGE, deadline)
             return parse_reply(frame, step)
         except TimeoutError:
+            limit = self.load_timeout if step is None else self.step_timeout
             self.close()
-            raise PolicyFailure(f"timeout: {what} took longer than {timeout:g} s") from None
+            raise PolicyFailure(f"timeout: {what} took longer than {limit:g} s") from None
         except EOFError as err:
             if "inside" in str(err):
                 self.close()
@@ -466,14 +472,21 @@ class PolicyProcess:
         if self.spent > self.budget:
             self.close()
             raise PolicyFailure(f"timeout: the entry's time budget of {self.budget:g} s is spent")
-        if self._proc is None or self._proc.poll() is not None:
-            self.start()
+        if self._proc is not None and self._proc.poll() is not None:  # it died since its last reply
+            raise self._died()
+        if self._proc is None:
+            started = time.perf_counter()
+            try:
+                self.start()
+            finally:  # loading is the policy's time too
+                self.spent += time.perf_counter() - started
         self._steps += 1
         started = time.perf_counter()
+        deadline = time.monotonic() + self.step_timeout  # one for the call, sending and receiving
         try:
             what = "one predict() call"
-            self._send(encode_observation(obs, episode_start, self._steps), self.step_timeout, what)
-            kind, payload = self._receive(self.step_timeout, what, self._steps)
+            self._send(encode_observation(obs, episode_start, self._steps), deadline, what)
+            kind, payload = self._receive(deadline, what, self._steps)
         finally:
             self.spent += time.perf_counter() - started
         if kind == "error":
@@ -505,12 +518,13 @@ class PolicyProcess:
         if self._proc is not None:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self._proc.wait(timeout=1.0)
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(self._proc.pid, signal.SIGKILL)  # its process group: whatever it forked
-            with contextlib.suppress(ProcessLookupError, PermissionError, OSError):
-                for path in self._cgroups:  # and whatever left the group but not the cgroup
+            for path in self._cgroups:  # every task of its cgroups, whatever session it made
+                with contextlib.suppress(OSError):
                     for pid in (path / "cgroup.procs").read_text().split():
-                        os.kill(int(pid), signal.SIGKILL)
+                        with contextlib.suppress(ProcessLookupError, PermissionError):
+                            os.kill(int(pid), signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self._proc.pid, signal.SIGKILL)  # and its process group
             self._proc.wait()
             self._proc = None
         _remove_cgroups(self._cgroups)
