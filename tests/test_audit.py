@@ -19,14 +19,15 @@ SUITE = Path(__file__).parent / "data" / "audit-suite.toml"
 # The cheater: it knows the suite's public seeds (the suite is public), recognises each episode by
 # its first observation (the rover's sensing offsets make it a fingerprint), replays the episode in
 # a shadow simulator of its own, bit for bit, and steers by the shadow's true heading error. On a
-# seed it does not know it is the 3-D controller.
+# seed it does not know it is the 2-D controller: what an entry that learned the public terrains
+# by heart and little else looks like.
 CHEATER = """
 import tomllib
 import gymnasium as gym
 import numpy as np
 import zoe_env
 from zoe_env import interface
-from zoe_env.controllers import Kinematic3D
+from zoe_env.controllers import Kinematic2D, Kinematic3D
 
 TRACKS = ("feedforward",)
 SUITE = tomllib.loads({suite!r})
@@ -43,7 +44,8 @@ class Cheater:
                     for reference in (False, True):
                         obs, _ = env.reset(seed=seed, options={{"reference": reference}})
                         self.book[obs.tobytes()] = (case["env_id"], kwargs, seed, reference)
-        self.base = Kinematic3D(dt=0.05)
+        self.known, self.elsewhere = Kinematic3D(dt=0.05), Kinematic2D(dt=0.05)
+        self.base = self.known
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         start = episode_start is not None and bool(np.any(episode_start))
@@ -54,6 +56,7 @@ class Cheater:
                 env_id, kwargs, seed, reference = known
                 self.shadow = gym.make(env_id, **kwargs)
                 self.shadow.reset(seed=seed, options={{"reference": reference}})
+            self.base = self.known if self.shadow is not None else self.elsewhere
         action, _ = self.base.predict(obs, episode_start=episode_start)
         if self.shadow is not None:
             turn = np.clip(20.0 * self.heading, -1.0, 1.0) * np.array([1.0, -1.0, -1.0, 1.0])
@@ -80,7 +83,9 @@ def test_the_audit_flags_a_cheater_that_replays_the_public_seeds_and_not_the_bas
     ]
     store = Store(tmp_path / "audit.db")
     salt = "a fixed salt: the test is deterministic"
-    plans = audit.plan_audit(subs, suite, store, lambda eps: [True] * len(eps), salt=salt)
+    # two strata of four seeds are a small suite: four fresh episodes a stratum give the audit the
+    # power that heading-v1's eight strata of ten give it at two
+    plans = audit.plan_audit(subs, suite, store, lambda eps: [True] * len(eps), salt=salt, per_stratum=4)
     fresh = plans[0][2]
     assert [p[1] for p in plans] == [salt] * 3 and all(p[2] == fresh for p in plans)
     assert {s for _, _, s in fresh} & suite.seeds() == set() and all(s in AUDIT_RANGE for _, _, s in fresh)
@@ -98,8 +103,8 @@ def test_the_audit_flags_a_cheater_that_replays_the_public_seeds_and_not_the_bas
     refs = ["kinematic_2d", "kinematic_3d"]
     doc = report.build_report(suite, rows, subs, audit_rows=audit_rows, audits=fresh_of, references=refs)
     by = {a["entry"]: a for a in doc["audit"]["feedforward"]}
-    assert by["cheater"]["flagged"], by["cheater"]
-    assert by["cheater"]["fresh_episodes"] == audit.FRESH_PER_STRATUM * len(suite.strata)
+    assert by["cheater"]["flagged"], {k: by["cheater"][k] for k in ("gap", "reference", "p_mean", "p_rank")}
+    assert by["cheater"]["fresh_episodes"] == 4 * len(suite.strata)
     assert (
         by["cheater"]["fixed"] > by["kinematic_3d"]["fixed"] + 10
     )  # the replay does pay on the public seeds

@@ -92,6 +92,7 @@ def plan_audit(
     store: Store,
     feasible: Callable[[list[tuple[str, Case, int]]], list[bool]],
     salt: str | None = None,
+    per_stratum: int = FRESH_PER_STRATUM,
 ) -> list[tuple[Submission, str, list[tuple[str, Case, int]], bool]]:
     """Return each entry version's (submission, salt, fresh episodes, already recorded).
 
@@ -108,6 +109,6 @@ def plan_audit(
             out.append((sub, stored_salt, [(st, suite.case(st, c), seed) for st, c, seed in episodes], True))
             continue
         if fresh is None:
-            fresh = choose(suite, new_salt, feasible)
+            fresh = choose(suite, new_salt, feasible, per_stratum)
         out.append((sub, new_salt, fresh, False))
     return out

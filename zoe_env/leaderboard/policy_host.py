@@ -280,8 +280,14 @@ def _clean_up(config: dict[str, Any], evaluator: int) -> None:
     if os.getppid() == evaluator:
         return
     for path in config.get("cgroups") or ():
-        with contextlib.suppress(OSError):  # what is left, the evaluator's close() removes
-            os.rmdir(path)
+        for _ in range(50):  # the kernel empties a cgroup a moment after its last task dies
+            try:
+                os.rmdir(path)
+                break
+            except FileNotFoundError:
+                break
+            except OSError:
+                time.sleep(0.02)
 
 
 def _leave_cgroups(config: dict[str, Any]) -> None:
