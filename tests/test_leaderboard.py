@@ -578,3 +578,33 @@ def test_evaluate_refuses_an_unknown_track_and_a_policy_that_cannot_load_before_
     assert refused.returncode != 0
     assert refused.stderr.count("no such thing") == 1 and "cannot run" in refused.stderr, refused.stderr
     assert not (tmp_path / "e.db").exists()  # stopped before the store or any episode
+
+
+def test_the_main_job_runs_each_audit_episode_once_and_pairs_the_references_on_each_track(tmp_path):
+    from collections import Counter
+
+    from zoe_env.leaderboard.audit import FRESH_PER_STRATUM, plan_audit
+    from zoe_env.leaderboard.command import audit_tasks, unique
+    from zoe_env.leaderboard.entries import default_specs, is_baseline
+
+    suite = load_suite()
+    subs = [parse_submission(s) for s in default_specs()]
+    refs = [s for s in subs if is_baseline(s.spec)]
+    assert [r.name for r in refs] == [s.name for s in subs]  # every default entry is a shipped baseline
+    store = Store(tmp_path / "plan.db")
+    audits = plan_audit(subs, suite, store, lambda eps: [True] * len(eps))
+    tasks = unique(audit_tasks(audits, refs, suite, store))
+    store.close()
+    fresh = FRESH_PER_STRATUM * len(suite.strata)
+    counts = Counter((t.submission.name, t.track) for t in tasks)
+    # each entry on the tracks it runs on, and the feedforward-only laws once more on path following,
+    # where they are the path trackers' references
+    assert counts == {
+        ("kinematic_2d", "feedforward"): fresh,
+        ("kinematic_3d", "feedforward"): fresh,
+        ("kinematic_2d", "path_following"): fresh,
+        ("kinematic_3d", "path_following"): fresh,
+        ("heading_pi", "path_following"): fresh,
+        ("pure_pursuit", "path_following"): fresh,
+        ("stanley", "path_following"): fresh,
+    }

@@ -114,6 +114,24 @@ def _write(report: dict[str, Any], args: argparse.Namespace) -> None:
         rep.write_readme_table(report, args.readme)
 
 
+def audit_tasks(audits: list[Any], references: list[Any], suite: Any, store: Any) -> list[Any]:
+    """Return the audits' tasks: each entry, and the honest references beside it, on its fresh episodes."""
+    from zoe_env.leaderboard.runner import plan
+
+    tasks = []
+    for sub, _salt, fresh, _recorded in audits:
+        tasks += plan([sub], suite, store, fresh, purpose="audit")
+        on = sub.scored_tracks(suite.tracks)
+        for ref in (r for r in references if r.name != sub.name):
+            tasks += plan([ref], suite, store, fresh, purpose="audit", tracks=on)
+    return tasks
+
+
+def unique(tasks: list[Any]) -> list[Any]:
+    """Return ``tasks`` without repeats: entries audited together share their fresh episodes."""
+    return list({t.key(): t for t in tasks}.values())
+
+
 def leaderboard_main(args: argparse.Namespace) -> int:
     """Score the entries on the suite's tracks and print the report."""
     from zoe_env.leaderboard import report as rep
@@ -151,13 +169,7 @@ def leaderboard_main(args: argparse.Namespace) -> int:
         stress = [(ep.stratum, suite.case(ep.stratum, ep.case), ep.seed) for ep in suite.stress()]
         tasks += plan(subs, suite, store, stress, with_reference=False)
         audits = plan_audit(subs, suite, store, _feasible(args.workers))
-        for sub, _salt, fresh, _recorded in audits:  # the entry and the honest references beside it
-            tasks += plan([sub], suite, store, fresh, purpose="audit")
-            for ref in references:
-                if ref.name != sub.name:
-                    tasks += plan(
-                        [ref], suite, store, fresh, purpose="audit", tracks=sub.scored_tracks(suite.tracks)
-                    )
+        tasks = unique(tasks + audit_tasks(audits, references, suite, store))
     try:
         ran = evaluate(tasks, store, args.workers, limits, progress_bar("tasks"), args.ray)
     except ValueError as err:
