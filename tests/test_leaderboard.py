@@ -597,14 +597,14 @@ def test_the_main_job_runs_each_audit_episode_once_and_pairs_the_references_on_e
     store.close()
     fresh = FRESH_PER_STRATUM * len(suite.strata)
     counts = Counter((t.submission.name, t.track) for t in tasks)
-    # each entry on the tracks it runs on, and the feedforward-only laws once more on path following,
-    # where they are the path trackers' references
+    # each entry on the tracks it runs on, once: the feedforward-only laws' feedforward episodes are
+    # also their path-following ones, where they are the path trackers' references
     assert counts == {
         ("kinematic_2d", "feedforward"): fresh,
         ("kinematic_3d", "feedforward"): fresh,
-        ("kinematic_2d", "path_following"): fresh,
-        ("kinematic_3d", "path_following"): fresh,
         ("heading_pi", "path_following"): fresh,
         ("pure_pursuit", "path_following"): fresh,
         ("stanley", "path_following"): fresh,
     }
+    k3d = next(s for s in subs if s.name == "kinematic_3d")
+    assert k3d.run_tracks(("path_following",)) == ("feedforward",)

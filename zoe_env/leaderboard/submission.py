@@ -70,8 +70,8 @@ class Submission:
     def run_tracks(self, suite_tracks: tuple[str, ...]) -> tuple[str, ...]:
         """Return the tracks its episodes run on: one for a feedforward-only entry, else its tracks."""
         tracks = tuple(t for t in suite_tracks if t in self.tracks)
-        if self.feedforward_only and "feedforward" in tracks:
-            return ("feedforward",)
+        if self.feedforward_only and tracks and "feedforward" in self.tracks:
+            return ("feedforward",)  # its feedforward episodes are its episodes on every track
         return tracks
 
     def scored_tracks(self, suite_tracks: tuple[str, ...]) -> tuple[str, ...]:
