@@ -731,3 +731,18 @@ def test_a_submission_that_breaks_the_parser_is_refused_with_a_message(tmp_path)
     with pytest.raises(ValueError, match="TRACKS") as err:
         parse_submission(str(long))
     assert len(str(err.value)) < 300
+
+
+def test_a_run_leaves_no_private_folder_and_no_cgroup_behind(tmp_path):
+    def left() -> set[str]:
+        roots = (tempfile.gettempdir(), "/sys/fs/cgroup/memory", "/sys/fs/cgroup/pids")
+        return {str(p) for root in roots for p in Path(root).glob("zoe-policy-*")}
+
+    before = left()
+    suite = load_suite(TINY)
+    store = Store(tmp_path / "lb.db")
+    subs = [parse_submission(str(baselines_dir() / f"{n}.py")) for n in ("kinematic_2d", "pure_pursuit")]
+    flat = [(s.name, c, seed) for s in suite.strata.values() if s.name == "flat" for c, seed in s.episodes()]
+    evaluate(plan(subs, suite, store, flat), store, workers=2)
+    store.close()
+    assert left() <= before  # every worker closed its policies as it exited

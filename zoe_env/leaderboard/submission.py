@@ -530,5 +530,9 @@ class PolicyProcess:
         _remove_cgroups(self._cgroups)
         self._cgroups = []
         if self._write_dir is not None:
-            shutil.rmtree(self._write_dir, ignore_errors=True)
+            for _ in range(50):  # busy while the policy's mount namespace is still being torn down
+                shutil.rmtree(self._write_dir, ignore_errors=True)
+                if not os.path.exists(self._write_dir):
+                    break
+                time.sleep(0.02)
             self._write_dir = None
