@@ -746,3 +746,14 @@ def test_a_run_leaves_no_private_folder_and_no_cgroup_behind(tmp_path):
     evaluate(plan(subs, suite, store, flat), store, workers=2)
     store.close()
     assert left() <= before  # every worker closed its policies as it exited
+
+
+def test_a_slow_load_does_not_count_against_the_episodes_predict_budget(tmp_path):
+    suite = load_suite(TINY)
+    store = Store(tmp_path / "lb.db")
+    heavy = parse_submission(_policy(tmp_path, "heavy", "", "time.sleep(3.0)\n"))  # torch-sized imports
+    flat = [(s.name, c, seed) for s in suite.strata.values() if s.name == "flat" for c, seed in s.episodes()]
+    evaluate(plan([heavy], suite, store, flat[:1], tracks=["feedforward"]), store, workers=1)
+    rows = store.rows(suite.version)
+    store.close()
+    assert rows and all(r["failure"] != "policy_error" for r in rows), [r["reason"] for r in rows]

@@ -119,14 +119,14 @@ class _TimedPolicy:
     def __init__(self, process: PolicyProcess, limits: Limits) -> None:
         self.process, self.limits = process, limits
         self.deadline = time.perf_counter() + limits.episode
-        self.spent_before, self.steps = process.spent, 0
+        self.spent_before, self.steps = process.predicting, 0
 
     def predict(
         self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> Any:
         if time.perf_counter() > self.deadline:
             raise PolicyFailure(f"timeout: the episode took longer than {self.limits.episode:g} s")
-        spent = self.process.spent - self.spent_before
+        spent = self.process.predicting - self.spent_before  # loading is the entry budget's
         if spent > self.limits.step + self.limits.step_mean * self.steps:
             raise PolicyFailure(
                 f"timeout: predict() took {spent:.1f} s over {self.steps} steps, more than "

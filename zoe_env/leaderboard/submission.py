@@ -344,7 +344,8 @@ class PolicyProcess:
         self.load_timeout = load_timeout
         self.step_timeout = step_timeout
         self.budget = budget
-        self.spent = 0.0  # seconds its predict() calls took, over every start
+        self.spent = 0.0  # seconds its loads and predict() calls took, over every start
+        self.predicting = 0.0  # of which its predict() calls
         self._proc: subprocess.Popen[bytes] | None = None
         self._sock: socket.socket | None = None
         self._steps = 0  # the step number of the last observation sent
@@ -488,7 +489,9 @@ class PolicyProcess:
             self._send(encode_observation(obs, episode_start, self._steps), deadline, what)
             kind, payload = self._receive(deadline, what, self._steps)
         finally:
-            self.spent += time.perf_counter() - started
+            took = time.perf_counter() - started
+            self.spent += took
+            self.predicting += took
         if kind == "error":
             raise PolicyFailure(payload)
         if kind != "action":
