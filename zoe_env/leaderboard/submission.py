@@ -387,6 +387,7 @@ class PolicyProcess:
         env = {k: os.environ[k] for k in policy_host.PASSED_ENV if k in os.environ}
         env.update(HOME=self._write_dir, TMPDIR=self._write_dir, PATH="/usr/bin:/bin")
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._sock = parent
         try:
             self._proc = subprocess.Popen(
                 policy_host.command(child.fileno()),
@@ -399,9 +400,11 @@ class PolicyProcess:
                 env=env,
                 cwd=self._write_dir,
             )
+        except OSError as err:  # no interpreter to start: nothing of it may stay behind
+            self.close()
+            raise PolicyFailure(f"the policy process could not start: {err}") from None
         finally:
             child.close()
-        self._sock = parent
         self._steps = 0
         deadline = time.monotonic() + self.load_timeout
         self._send(b"C" + json.dumps(config).encode("utf-8"), deadline, "loading")
