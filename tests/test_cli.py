@@ -39,6 +39,12 @@ def test_console_script_installed():
     assert "usage: zoe" in out
 
 
+def test_python_dash_m_zoe_env_is_the_command_line(tmp_path):
+    command = [sys.executable, "-m", "zoe_env", "--version"]
+    out = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == f"zoe-env {zoe_env.__version__}", out.stderr
+
+
 def test_run_prints_a_heading_error_summary(capsys):
     assert main(["run", "--env", "ZoeFlat-v1", "--policy", "kinematic2d", "--kw", "episode.length=2"]) == 0
     out = capsys.readouterr().out
