@@ -267,9 +267,18 @@ p.close()
     ), fds  # the std streams and the channel (and the listing's own descriptor)
 
 
-def test_the_policy_sees_no_secret_no_evaluator_and_has_no_privilege(tmp_path, monkeypatch):
+def _probe(tmp_path: Path, name: str, code: str, where: str) -> str:
+    """Write a submission that runs ``code`` (ending in a raise) at import or in predict()."""
+    if where == "import":
+        return _policy(tmp_path, name, "", code)
+    return _policy(tmp_path, name, code)
+
+
+@pytest.mark.parametrize("where", ["import", "predict"])
+def test_the_policy_sees_no_secret_no_evaluator_and_has_no_privilege(tmp_path, monkeypatch, where):
     monkeypatch.setenv("ZOE_TEST_SECRET", "s3cr3t-token")
-    reason = _failure(_policy(tmp_path, "peek", "", PEEK.replace("EVALUATOR", str(os.getpid()))))
+    reason = _failure(_probe(tmp_path, "peek", PEEK.replace("EVALUATOR", str(os.getpid())), where))
+    assert ("loading failed" in reason) == (where == "import"), reason
     assert "secret=False" in reason and "s3cr3t" not in reason
     env = set(reason.split("env=")[1].split(" |")[0].split(","))
     env -= {"PYGAME_HIDE_SUPPORT_PROMPT"}  # set by gymnasium's import inside the policy process
@@ -278,7 +287,7 @@ def test_the_policy_sees_no_secret_no_evaluator_and_has_no_privilege(tmp_path, m
     for what in ("environ", "maps", "cmdline", "fd"):
         assert f"{what} FileNotFoundError" in reason  # no such process in its PID namespace
     assert "shadow PermissionError" in reason  # Landlock, though it runs as uid 0
-    reason = _failure(_policy(tmp_path, "power", "", POWER))
+    reason = _failure(_probe(tmp_path, "power", POWER, where))
     assert "sethostname PermissionError" in reason
     assert "CapEff=0000000000000000" in reason
     assert "pids=[1]" in reason  # its own PID namespace: no process outside is visible
@@ -580,8 +589,9 @@ except OSError as err:
     assert "refused:" in out.stdout and "threads" in out.stdout, out.stdout + out.stderr
 
 
-def test_the_policy_reaches_no_keyring_no_new_namespace_no_watch_and_no_cgroup(tmp_path):
-    spec = _policy(
+@pytest.mark.parametrize("where", ["import", "predict"])
+def test_the_policy_reaches_no_keyring_no_new_namespace_no_watch_and_no_cgroup(tmp_path, where):
+    spec = _probe(
         tmp_path,
         "kernel",
         """
@@ -596,6 +606,7 @@ def test_the_policy_reaches_no_keyring_no_new_namespace_no_watch_and_no_cgroup(t
             out.append(f"cgroups {type(err).__name__}")
         raise RuntimeError(" | ".join(out))
         """,
+        where,
     )
     reason = _failure(spec)
     assert "keyctl -1:1 " in reason + " " and "unshare -1:1" in reason and "inotify -1:1" in reason, reason
