@@ -276,8 +276,6 @@ def evaluate_main(args: argparse.Namespace) -> int:
             f"(tuning: {SEED_RANGES['tuning'].start}-{SEED_RANGES['tuning'].stop - 1}), or pass "
             "--allow-suite-seeds to look at it (the rows are marked and the look is logged)"
         )
-    if own:
-        _log_suite_seed_look(sub, stratum, own, shipped)
     scored_on = sub.scored_tracks(suite.tracks)
     if args.track is not None and args.track not in scored_on:
         raise SystemExit(
@@ -295,6 +293,8 @@ def evaluate_main(args: argparse.Namespace) -> int:
         evaluate(tasks, store, args.workers, limits, progress_bar(), args.ray)
     except ValueError as err:
         raise SystemExit(f"zoe: {err}") from None
+    if own:  # the look happened: its episodes ran
+        _log_suite_seed_look(sub, stratum, own, shipped)
     rows = [
         r
         for r in store.rows(suite.version, {sub.name: sub.code_hash}, purpose="evaluate")
