@@ -46,6 +46,7 @@ import sys
 import time
 import traceback
 import unicodedata
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -64,12 +65,14 @@ __all__ = [
     "parse_reply",
     "parse_status",
     "recv_frame",
+    "remove_cgroups",
     "send_frame",
 ]
 
 MAX_MESSAGE = 16 * 1024  # bytes: the largest frame the evaluator reads; a larger one is a policy error
 MAX_REASON = 1024  # bytes of an error's reason (UTF-8), cut by the host; the parent cuts again
 ACTION_SIZE = 4
+CLEANUP_GRACE = 2.0  # s the intermediate leaves the cgroups to a living evaluator
 MAX_FILES = 10_000  # inodes of the private folder: a million empty files would make cleaning it slow
 # What the policy's environment holds, taken from the evaluator's where set: thread counts and the
 # numerical libraries' processor settings (results can depend on them), the locale. Nothing else
@@ -268,18 +271,27 @@ def _inside_namespaces(write_dir: str, tmpfs_bytes: int, status: dict[str, Any])
 
 
 def _clean_up(config: dict[str, Any], evaluator: int) -> None:
-    """Remove the private folder; if the evaluator is gone, leave and remove the cgroups too.
+    """Remove the private folder and, unless the evaluator does it first, the cgroups.
 
-    A living evaluator removes the cgroups itself, after it has read why its policy died.
+    A living evaluator removes the cgroups itself, after it has read why its policy died; one that
+    is dying (its end closed the channel, which ended the policy) may still be our parent for a
+    moment, so the cgroups wait for it up to :data:`CLEANUP_GRACE` seconds.
     """
     import shutil
 
     write_dir = config["sandbox"]["write_dir"]
     _libc().umount2(write_dir.encode(), ctypes.c_int(2))  # MNT_DETACH: the tmpfs goes
     shutil.rmtree(write_dir, ignore_errors=True)
-    if os.getppid() == evaluator:
-        return
-    for path in config.get("cgroups") or ():
+    cgroups = list(config.get("cgroups") or ())
+    deadline = time.monotonic() + CLEANUP_GRACE
+    while os.getppid() == evaluator and any(map(os.path.isdir, cgroups)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    remove_cgroups(p for p in cgroups if os.path.isdir(p))
+
+
+def remove_cgroups(paths: Iterable[str | os.PathLike[str]]) -> None:
+    """Remove each cgroup folder, waiting up to a second for it to empty."""
+    for path in paths:
         for _ in range(50):  # the kernel empties a cgroup a moment after its last task dies
             try:
                 os.rmdir(path)
@@ -322,6 +334,7 @@ def _isolate(config: dict[str, Any], sock: socket.socket, status: dict[str, Any]
         if os.getppid() != evaluator:  # the evaluator died before the line above
             os.kill(pid, signal.SIGKILL)
         _, wait_status = os.waitpid(pid, 0)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the evaluator's death may signal it now
         _clean_up(config, evaluator)
         os._exit(os.waitstatus_to_exitcode(wait_status) & 0xFF)
     libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)

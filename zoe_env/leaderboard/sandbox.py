@@ -40,8 +40,8 @@ from typing import Any
 __all__ = ["ETC_READ", "SandboxConfig", "enter", "probe", "read_paths", "seccomp_program"]
 
 # What of /etc a policy may read: what the dynamic loader, the C library and Python's standard
-# library open (found by tracing a residual agent's load). Not /etc itself: shadow, ssh keys and
-# the like stay unreadable even to a process that runs as uid 0.
+# library read (chosen by hand; a residual agent, SB3 and torch, loads in the sandbox with it).
+# Not /etc itself: shadow, ssh keys and the like stay unreadable even to a process of uid 0.
 ETC_READ = (
     "ld.so.cache",
     "ld.so.conf",

@@ -291,18 +291,6 @@ def _cgroups(memory_bytes: int) -> list[Path]:
     return made
 
 
-def _remove_cgroups(paths: list[Path]) -> None:
-    for path in paths:
-        for _ in range(50):  # the kernel empties a cgroup a moment after its last task dies
-            try:
-                path.rmdir()
-                break
-            except FileNotFoundError:
-                break
-            except OSError:
-                time.sleep(0.02)
-
-
 def _out_of_memory(paths: list[Path]) -> bool:
     """Return whether the kernel's OOM killer killed a task of the policy's memory cgroup."""
     for path in paths:
@@ -533,7 +521,7 @@ class PolicyProcess:
                 os.killpg(self._proc.pid, signal.SIGKILL)  # and its process group
             self._proc.wait()
             self._proc = None
-        _remove_cgroups(self._cgroups)
+        policy_host.remove_cgroups(self._cgroups)
         self._cgroups = []
         if self._write_dir is not None:
             for _ in range(50):  # busy while the policy's mount namespace is still being torn down
