@@ -4,6 +4,7 @@ The protocol and the safety limits alone are ``test_protocol.py``."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import signal
 import subprocess
@@ -19,10 +20,13 @@ from zoe_env.controllers import Kinematic3D
 from zoe_env.env import ZoeEnv
 from zoe_env.hardware import ZoeHardwareEnv, load_key
 from zoe_env.hardware.emulator import Faults, RoverEmulator
-from zoe_env.hardware.env import parse_address
-from zoe_env.hardware.protocol import MsgType
+from zoe_env.hardware.env import LinkLost, parse_address
+from zoe_env.hardware.protocol import SESSION_IDLE, Command, LinkEnd, MsgType, State
+from zoe_env.hardware.proxy import LinkProxy
 
 KEY = bytes.fromhex("7a6f652d746573742d6b65792d303132333435363738396162636465660a0b0c")
+GO = Command((1.0, 1.0, 1.0, 1.0), True)  # a command that arms and drives
+STATE_BODY = State(interface.RoverState.from_values([0.0] * interface.STATE_SIZE), True, False)
 
 # -- the env over the link --------------------------------------------------------------
 
@@ -165,7 +169,8 @@ def test_two_successive_authenticated_host_sessions_against_one_running_emulator
             _, info = _drive(_address(emu), key=KEY, command={"speed": 0.5}, episode={"length": 1.0})
             assert info["progress"] >= 1.0 and info["failure"] is None
             assert info["link"]["accepted"] == info["link"]["received"]
-        assert emu.episodes == 2 and emu.gate.rejected() == 0
+        # the only refusals: each close's STOP, sent three times, acts once
+        assert emu.episodes == 2 and emu.gate.rejected() == emu.gate.counts["duplicate"] == 4
     finally:
         emu.shutdown()
 
@@ -270,6 +275,12 @@ def test_realtime_emulator_runs_on_the_wall_clock_and_trips_its_watchdog():
         time.sleep(0.6)  # the host goes quiet for more than the 250 ms timeout
         assert emu.watchdog.tripped and emu.watchdog.trips >= 1
         assert emu.applied[-1] == (0.0, 0.0, 0.0, 0.0)
+        # the host's next step says so, though its command has fed the watchdog again since
+        _, _, _, _, info = env.step(np.full(4, 0.4, dtype=np.float32))
+        assert info["watchdog_tripped"] and info["watchdog_trips"] == emu.watchdog.trips == 1
+        for _ in range(3):
+            _, _, _, _, info = env.step(np.full(4, 0.4, dtype=np.float32))
+        assert not info["watchdog_tripped"] and info["watchdog_trips"] == 1
         env.close()
     finally:
         emu.shutdown()
@@ -314,6 +325,342 @@ def test_injected_duplicates_reordering_and_corruption_are_filtered():
     assert counts["received"] == counts["accepted"] + sum(
         v for k, v in counts.items() if k not in ("received", "accepted")
     )
+
+
+# -- the link on a real network: a delaying, lossy proxy on loopback -----------------------------
+
+
+@pytest.mark.parametrize("rtt_ms", [120, 300, 500])
+def test_sessions_open_and_drive_through_a_slow_lossy_link(rtt_ms):
+    """A realtime rover behind a proxy of ``rtt_ms`` round trip and 30 % loss each way: three
+    hosts in turn each open a session and drive 20 steps (the rover's own 50 ms period)."""
+    emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY, lockstep=False)
+    _serve(emu, 120)
+    with LinkProxy(emu.address, rtt_ms=rtt_ms, loss=0.3, seed=rtt_ms) as proxy:
+        try:
+            for _ in range(3):
+                env = ZoeHardwareEnv(f"udp://127.0.0.1:{proxy.address[1]}", key=KEY, command={"speed": 0.5})
+                env.reset(seed=0)
+                for _ in range(20):
+                    _, _, terminated, truncated, info = env.step(np.full(4, 0.4, dtype=np.float32))
+                    assert not (terminated or truncated), info["failure"]
+                assert info["progress"] > 0.02  # it moved: the commands reached the wheels
+                env.close()
+            assert emu.episodes == 3 and emu.refused["internal"] == 0
+            assert proxy.counts["dropped_to_rover"] > 0 and proxy.counts["dropped_to_host"] > 0
+        finally:
+            emu.shutdown()
+
+
+def test_lockstep_is_one_rover_period_per_host_tick_through_loss_delay_and_faults():
+    """Lost commands, lost answers, duplicates, reordering, corruption and a 60 ms round trip:
+    the rover simulates exactly one period per host tick (a COMMAND or HOLD counter)."""
+    faults = Faults(loss=0.1, duplicate=0.1, reorder=0.1, corrupt=0.05, seed=7)
+    emu = RoverEmulator(env_id="ZoeFlat-v1", faults=faults)
+    _serve(emu, 120)
+    with LinkProxy(emu.address, rtt_ms=60, loss=0.05, seed=8) as proxy:
+        try:
+            env = ZoeHardwareEnv(
+                f"udp://127.0.0.1:{proxy.address[1]}", link_timeout=5.0, command={"speed": 0.5}
+            )
+            env.reset(seed=0)
+            for k in range(30):
+                env.step(np.full(4, 0.4, dtype=np.float32))
+                if k % 10 == 9:
+                    assert env.hold() is not None
+            assert emu.ticks == 33, emu.ticks
+            assert emu.gate.counts["duplicate"] > 0  # retransmitted ticks came, and acted once
+            env.close()
+        finally:
+            emu.shutdown()
+
+
+def test_a_replayed_hello_flood_opens_nothing_and_stops_no_session():
+    """An attacker replays a captured HELLO 1,000 times a second while a host drives, and while a
+    second host opens its session after the first stops: both drive undisturbed."""
+    import socket
+
+    emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY, lockstep=False)
+    _serve(emu, 120)
+    captured: list[bytes] = []
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    attacker.bind(("127.0.0.1", 0))
+    attacker.settimeout(0.01)
+    stop = threading.Event()
+    sent = [0]
+
+    def flood() -> None:
+        while not stop.is_set():
+            for _ in range(10):
+                attacker.sendto(captured[0], emu.address)
+            sent[0] += 10
+            time.sleep(0.005)
+
+    try:
+        first = ZoeHardwareEnv(
+            _address(emu), key=KEY, command={"speed": 0.5}, send_hook=lambda d: captured.append(d)
+        )
+        first.reset(seed=0)
+        assert captured[0][3] == MsgType.HELLO
+        threading.Thread(target=flood, daemon=True).start()
+        for _ in range(40):
+            _, _, terminated, truncated, _ = first.step(np.full(4, 0.4, dtype=np.float32))
+            assert not (terminated or truncated)
+        first.close()
+        second = ZoeHardwareEnv(_address(emu), key=KEY, command={"speed": 0.5})
+        second.reset(seed=1)
+        for _ in range(20):
+            _, _, terminated, truncated, info = second.step(np.full(4, 0.4, dtype=np.float32))
+            assert not (terminated or truncated)
+        second.close()
+        stop.set()
+        time.sleep(0.2)
+        with pytest.raises(TimeoutError):  # the rover never answered a replay
+            attacker.recvfrom(2048)
+    finally:
+        stop.set()
+        attacker.close()
+        emu.shutdown()
+    assert sent[0] > 1000 and emu.gate.counts["replayed"] >= 0.9 * sent[0] and emu.episodes == 2
+    assert info["link"]["received"] == info["link"]["accepted"]
+
+
+def test_a_second_host_is_refused_busy_while_one_drives_and_gets_the_rover_after():
+    emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY)
+    _serve(emu, 120)
+    try:
+        first = ZoeHardwareEnv(_address(emu), key=KEY, command={"speed": 0.5})
+        first.reset(seed=0)
+        first.step(np.full(4, 0.4, dtype=np.float32))
+        second = ZoeHardwareEnv(_address(emu), key=KEY, command={"speed": 0.5}, connect_timeout=0.5)
+        with pytest.raises(ConnectionError, match="busy"):
+            second.reset(seed=1)
+        for _ in range(10):
+            _, _, _, truncated, info = first.step(np.full(4, 0.4, dtype=np.float32))
+            assert not truncated
+        assert info["link"]["received"] == info["link"]["accepted"] and emu.gate.counts["busy"] > 0
+        # the first host falls silent without a STOP (a crash): after SESSION_IDLE the rover is free
+        waited = time.monotonic()
+        second.link.connect_timeout = 5.0
+        second.reset(seed=1)
+        assert time.monotonic() - waited >= SESSION_IDLE - 0.2
+        second.step(np.full(4, 0.4, dtype=np.float32))
+        second.close()
+        with pytest.raises(LinkLost):  # the first host's session is over
+            first.link.step([0.0] * 4)
+        first.close()
+    finally:
+        emu.shutdown()
+
+
+class _Rig:
+    """An unserved emulator driven datagram by datagram through ``handle``, its replies caught."""
+
+    def __init__(self) -> None:
+        import socket
+
+        self.emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY)
+        self.emu.sock.setblocking(False)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.addr = self.sock.getsockname()
+        self.host = LinkEnd("host", KEY)
+
+    def send(self, data: bytes) -> None:
+        self.emu.handle(data, self.addr, self.emu.sim_time)
+
+    def replies(self) -> list:
+        out = []
+        while True:
+            try:
+                data = self.sock.recv(2048)
+            except BlockingIOError:
+                return out
+            msg = self.host.accept(data, time.monotonic())
+            if msg is not None:
+                out.append(msg)
+
+    def seal(self, msg_type, body=None) -> bytes:
+        return self.host.seal(msg_type, time.monotonic(), body)
+
+    def open(self) -> None:
+        self.host.restart()
+        self.send(self.host.hello(time.monotonic()))
+        assert [m.type for m in self.replies()] == [MsgType.WELCOME]
+
+    def close(self) -> None:
+        self.sock.close()
+        self.emu.close()
+
+
+def _sid(rig: _Rig) -> int:
+    return rig.host.session.id if rig.host.session is not None else 12345
+
+
+def _signed(rig: _Rig, msg_type, counter, stamp, body=None, direction=None) -> bytes:
+    from zoe_env.hardware.protocol import Direction, encode
+
+    key = rig.host.session.send_key if rig.host.session is not None else KEY
+    way = Direction.HOST_TO_ROVER if direction is None else direction
+    return encode(msg_type, way, _sid(rig), counter, stamp, body, key)
+
+
+def _next(rig: _Rig) -> int:
+    """Take the host's next counter for a datagram made by hand (1 without a session)."""
+    if rig.host.session is None:
+        return 1
+    rig.host.seal(MsgType.HOLD, 0.0)  # sealed, never sent
+    return rig.host.sent
+
+
+def _raw_command(rig: _Rig, payload: bytes) -> bytes:
+    """A COMMAND with any 33-byte payload (an arm byte of 255, say), signed as the session's."""
+    import hashlib
+    import hmac as _hmac
+    import zlib
+
+    from zoe_env.hardware.protocol import CRC, FLAG_SIGNED, HEADER, MAGIC, VERSION, Direction
+
+    head = HEADER.pack(
+        MAGIC,
+        VERSION,
+        int(MsgType.COMMAND),
+        FLAG_SIGNED,
+        int(Direction.HOST_TO_ROVER),
+        _sid(rig),
+        _next(rig),
+        time.monotonic(),
+        len(payload),
+    )
+    data = head + payload
+    data += _hmac.new(rig.host.session.send_key, data, hashlib.sha256).digest()
+    return data + CRC.pack(zlib.crc32(data))
+
+
+def _messages() -> dict:
+    """Every host message, and others, with the extremes of their fields: name -> maker."""
+    import struct
+
+    from zoe_env.hardware.protocol import NONCE_SIZE, Command, Direction
+
+    big = (1e308, -1e308, 1e308, -1e308)
+    now = time.monotonic
+    m = {
+        "hello_new_host": lambda r: LinkEnd("host", KEY).hello(now()),
+        "hello_unsigned": lambda r: LinkEnd("host").hello(now()),
+        "state_wrong_way": lambda r: _signed(r, MsgType.STATE, _next(r), now(), STATE_BODY),
+        "welcome_as_host": lambda r: _signed(
+            r, MsgType.BUSY, 0, now(), b"\0" * NONCE_SIZE, Direction.ROVER_TO_HOST
+        ),
+        "empty": lambda r: b"",
+        "oversized": lambda r: b"ZO" + b"\xff" * 600,
+        "truncated_command": lambda r: _signed(r, MsgType.COMMAND, _next(r), now(), GO)[:-9],
+    }
+    for seed in (0, 2**63 - 1, -1, -(2**63)):
+        m[f"reset_seed_{seed}"] = lambda r, seed=seed: _signed(r, MsgType.RESET, _next(r), now(), seed)
+    for name, rates, arm in (
+        ("go", (1.0,) * 4, True),
+        ("disarm", (0.0,) * 4, False),
+        ("huge", big, True),
+        ("max_float", (1.7976931348623157e308,) * 4, True),
+        ("subnormal", (5e-324,) * 4, True),
+    ):
+        m[f"command_{name}"] = lambda r, rates=rates, arm=arm: (
+            r.seal(MsgType.COMMAND, Command(rates, arm))
+            if r.host.session
+            else _signed(r, MsgType.COMMAND, 1, now(), Command(rates, arm))
+        )
+    m["command_arm_255"] = lambda r: (
+        _raw_command(r, struct.pack("<4dB", 1.0, 1.0, 1.0, 1.0, 255)) if r.host.session else b"ZO"
+    )
+    m["hold"] = lambda r: r.seal(MsgType.HOLD) if r.host.session else _signed(r, MsgType.HOLD, 1, now())
+    m["stop"] = lambda r: r.seal(MsgType.STOP) if r.host.session else _signed(r, MsgType.STOP, 1, now())
+    m["resent_last"] = lambda r: (
+        r.host.reseal(now()) if r.host._sealed else _signed(r, MsgType.HOLD, _next(r), now())
+    )
+    for counter in (0, 2**63, 2**64 - 1):
+        m[f"command_counter_{counter}"] = lambda r, c=counter: _signed(
+            r, MsgType.COMMAND, c, now(), Command((1.0,) * 4, True)
+        )
+    for stamp in (0.0, 1e300, -1e300):
+        m[f"command_stamp_{stamp:g}"] = lambda r, st=stamp: _signed(
+            r, MsgType.COMMAND, _next(r), st, Command((1.0,) * 4, True)
+        )
+    return m
+
+
+def _to_state(rig: _Rig, state: str) -> None:
+    if state == "no_session":
+        return
+    rig.open()
+    if state == "pending":
+        return
+    if state == "no_episode":
+        rig.send(rig.seal(MsgType.STOP))
+        return
+    rig.send(rig.seal(MsgType.RESET, 0))
+    for _ in range(3):
+        rig.send(rig.seal(MsgType.COMMAND, GO))
+    if state == "stopped":
+        rig.send(rig.seal(MsgType.STOP))
+
+
+def test_every_message_in_every_state_is_applied_or_refused_and_the_rover_runs_on():
+    """(state x message x field extremes) against the emulator: each datagram is applied or
+    refused with a counted reason, nothing escapes ``handle``, and the host can drive after it."""
+    from zoe_env.geometry import ZOE
+
+    messages = _messages()
+    outcomes: dict = {}
+    for state in ("no_session", "pending", "no_episode", "episode", "stopped"):
+        for name, make in messages.items():
+            rig = _Rig()
+            try:
+                _to_state(rig, state)
+                rig.replies()
+                gate, refused = dict(rig.emu.gate.counts), dict(rig.emu.refused)
+                rig.send(make(rig))  # never raises
+                counts = rig.emu.gate.counts
+                assert counts["received"] == gate.get("received", 0) + 1
+                assert counts["received"] == sum(v for k, v in counts.items() if k != "received")
+                assert rig.emu.refused["internal"] == 0, (state, name)
+                if counts["accepted"] > gate.get("accepted", 0):  # applied, or refused by the rover
+                    rose = [k for k, v in rig.emu.refused.items() if v > refused.get(k, 0)]
+                    outcomes[state, name] = rose[0] if rose else "applied"
+                else:
+                    outcomes[state, name] = next(
+                        k for k, v in counts.items() if v > gate.get(k, 0) and k != "received"
+                    )
+                # the rover runs on: this host opens a session if it has none, resets and drives a tick
+                rig.replies()
+                if rig.host.session is None:
+                    rig.open()
+                ticks = rig.emu.ticks
+                reset = rig.seal(MsgType.RESET, 5)
+                rig.send(reset)
+                rig.send(rig.seal(MsgType.COMMAND, GO))
+                states = [m for m in rig.replies() if m.type == MsgType.STATE]
+                assert [m.body.ack for m in states] == [rig.host.sent - 1, rig.host.sent], (state, name)
+                assert rig.emu.ticks == ticks + 1 and rig.emu.armed, (state, name)
+                rates = [abs(r) for applied in rig.emu.applied for r in applied]
+                assert all(r <= ZOE.wheel_rate_limit for r in rates), (state, name)  # NaN fails too
+            finally:
+                rig.close()
+    # the rover's own refusals happened where they should
+    assert outcomes["episode", "reset_seed_-1"] == "bad_seed"
+    assert outcomes["no_episode", "hold"] == "no_episode" == outcomes["no_episode", "command_go"]
+    assert outcomes["episode", "command_counter_18446744073709551615"] == "counter_jump"
+    assert outcomes["episode", "command_stamp_1e+300"] == "future"
+    assert outcomes["episode", "hello_new_host"] == "busy"
+    assert outcomes["stopped", "hello_new_host"] == "applied"
+    assert outcomes["episode", "resent_last"] == "duplicate"
+    assert outcomes["episode", "command_huge"] == "applied"  # and limited, above
+    assert outcomes["no_session", "command_go"] == "session"
+    assert outcomes["episode", "hello_unsigned"] == "auth"
+    assert outcomes["episode", "empty"] == "malformed_short"
+    assert outcomes["episode", "state_wrong_way"] == "malformed_type"
+    assert outcomes["episode", "welcome_as_host"] == "direction"
 
 
 # -- the command line, the key file at both ends, logs and the live view ---------------------
@@ -424,6 +771,13 @@ def _check_log(path, hardware: bool) -> dict:
     return log
 
 
+def _clock(path) -> str:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        return next(m.metadata["clock"] for m in make_reader(fh).iter_metadata() if m.name == "zoe_env")
+
+
 def test_a_simulated_run_logs_pose_truth_path_and_terrain_and_replay_reads_it(tmp_path):
     from zoe_env.cli import main
 
@@ -432,6 +786,37 @@ def test_a_simulated_run_logs_pose_truth_path_and_terrain_and_replay_reads_it(tm
     messages = _check_log(log, hardware=False)
     assert messages["/zoe/command"][-1]["arm"] is True
     assert len(messages["/zoe/pose_true"]) == len(messages["/zoe/pose"])
+    # stamped with simulated time, one control period a step, and the log says so
+    times = [m["time_ns"] for m in messages["/zoe/step"]]
+    assert times[0] < 10**9 and {b - a for a, b in itertools.pairwise(times)} == {50_000_000}
+    assert _clock(log) == "simulated"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_zoe_emulate_stopped_by_a_signal_leaves_a_complete_log_in_simulated_time(tmp_path, sig):
+    """What ``timeout``, systemd and ``docker stop`` send (SIGTERM), and Ctrl-C (SIGINT)."""
+    from zoe_env.foxglove_view import read_log
+
+    log, port = tmp_path / "rover.mcap", 47921 if sig == signal.SIGTERM else 47922
+    proc, lines = _emulate("--env", "ZoeFlat-v1", "--port", str(port), "--log", str(log), "--duration", "60")
+    try:
+        assert "ZoeFlat-v1 on udp://127.0.0.1" in lines[0], lines
+        env = ZoeHardwareEnv(f"udp://127.0.0.1:{port}", command={"speed": 0.5})
+        env.reset(seed=0)
+        for _ in range(10):
+            env.step(np.full(4, 0.4, dtype=np.float32))
+        env.close()
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert f"stopped by {sig.name}" in out and "link counters" in out
+    messages = read_log(log)  # a complete file: its summary and every message read back
+    times = [m["time_ns"] for m in messages["/zoe/state"]]
+    assert len(times) == 11  # ten steps and the zero command that stops it, one period each
+    assert times == [50_000_000 * (k + 1) for k in range(11)]
+    assert _clock(log) == "simulated"
 
 
 def test_replay_says_clearly_that_a_log_of_zoe_env_0_is_not_read(tmp_path):

@@ -1,4 +1,4 @@
-"""The wire protocol v2 and the safety limits: sessions, replays, reflections, forgeries, keys.
+"""The wire protocol v3 and the safety limits: sessions, replays, reflections, forgeries, keys.
 
 Pure Python (no MuJoCo): part of ``make test-core``.
 """
@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from zoe_env import interface
 from zoe_env.hardware.protocol import (
     HEADER,
+    MAX_COUNTER_GAP,
     Command,
     Direction,
     LinkEnd,
@@ -167,9 +168,10 @@ def _recorded_session(key: bytes = KEY) -> tuple[LinkEnd, LinkEnd, list[bytes], 
 
 
 def test_a_thousand_datagrams_of_an_old_session_never_act_in_the_new_one():
-    _, rover, to_rover, to_host = _recorded_session()
+    old_host, rover, to_rover, to_host = _recorded_session()
+    assert rover.accept(old_host.seal(MsgType.STOP, 4.0), 4.0) is not None  # the old session ends
     new_host = LinkEnd("host", KEY, max_age=1e9)  # a second host session against the same rover
-    _open(new_host, rover)
+    _open(new_host, rover, 4.5)
     assert rover.accept(new_host.seal(MsgType.RESET, 5.0, 7), 5.0) is not None  # the rover takes it
     rng = random.Random(2)
     before = dict(rover.counts)
@@ -251,6 +253,116 @@ def hmac_of(key: bytes) -> bytes:
     return hmac.new(key, b"zoe-env handshake", hashlib.sha256).digest()
 
 
+# -- the handshake under delay, replays and a second host ------------------------------------
+
+
+def test_every_copy_of_one_hello_gets_the_same_welcome_and_one_pending_session():
+    """A host resends its HELLO each period until a WELCOME comes back: over a link slower than
+    a period the rover sees several copies, and the host takes whichever WELCOME comes first."""
+    for key in (None, KEY):
+        host, rover = LinkEnd("host", key), LinkEnd("rover", key)
+        hello = host.hello(0.0)
+        welcomes = []
+        for k in range(8):
+            msg = rover.accept(host.hello(0.05 * k), 0.1 + 0.05 * k)
+            assert msg is not None and rover.reply is not None
+            welcomes.append(rover.reply)
+        assert rover.accept(hello, 0.5) is not None  # the first copy, late
+        welcomes.append(rover.reply)
+        bodies = {w[HEADER.size : HEADER.size + 33] for w in welcomes}
+        ids = {HEADER.unpack_from(w)[5] for w in welcomes}
+        assert len(bodies) == 1 and len(ids) == 1 and len(rover._pending) == 1
+        assert host.accept(welcomes[-1], 0.6) is not None  # any copy opens the host's session
+        assert all(host.accept(w, 0.6) is None for w in welcomes[:-1])  # the rest are late
+        assert host.counts["session"] == 8
+        assert rover.accept(host.seal(MsgType.RESET, 0.7, 1), 0.8) is not None
+        assert rover.session is not None and rover.session.id == host.session.id == ids.pop()
+
+
+def test_a_replayed_hello_opens_nothing_and_disturbs_no_session_pending_or_live():
+    host, rover = LinkEnd("host", KEY, max_age=1e9), LinkEnd("rover", KEY, max_age=1e9)
+    captured = host.hello(0.0)  # the session's HELLO, as an eavesdropper recorded it
+    assert rover.accept(captured, 0.0) is not None and rover.reply is not None
+    assert host.accept(rover.reply, 0.0) is not None
+    assert rover.accept(host.seal(MsgType.RESET, 1.0, 3), 1.0) is not None  # the session is live
+    other = LinkEnd("host", KEY, max_age=1e9)
+    for k in range(1000):
+        assert rover.accept(captured, 1.0 + k * 1e-3) is None and rover.reply is None
+    assert rover.counts["replayed"] == 1000
+    assert rover.accept(host.seal(MsgType.COMMAND, 2.0, GO), 2.0) is not None  # undisturbed
+    assert rover.accept(host.seal(MsgType.STOP, 2.1), 2.1) is not None  # the session ends
+    # a second host's handshake, pending, while the replay goes on: it opens all the same
+    hello = rover.accept(other.hello(2.2), 2.2)
+    assert hello is not None
+    welcome = rover.reply
+    for k in range(1000):
+        assert rover.accept(captured, 2.3 + k * 1e-4) is None  # still refused after the STOP
+    assert rover.counts["replayed"] == 2000 and welcome is not None
+    assert other.accept(welcome, 2.4) is not None
+    assert rover.accept(other.seal(MsgType.RESET, 2.5, 4), 2.5) is not None
+    assert rover.session.id == other.session.id
+    assert rover.accept(captured, 2.6) is None and rover.counts["replayed"] == 2001
+
+
+def test_a_second_host_is_refused_as_busy_until_the_first_stops_or_falls_silent():
+    from zoe_env.hardware.protocol import SESSION_IDLE
+
+    first, rover = _pair(KEY)
+    assert rover.accept(first.seal(MsgType.RESET, 1.0, 0), 1.0) is not None
+    second = LinkEnd("host", KEY, max_age=1e9)
+    assert rover.accept(second.hello(1.1), 1.1) is None and rover.counts["busy"] == 1
+    busy = rover.reply
+    assert busy is not None and HEADER.unpack_from(busy)[2] == MsgType.BUSY
+    msg = second.accept(busy, 1.2)
+    assert msg is not None and msg.type == MsgType.BUSY and second.session is None
+    assert first.accept(busy, 1.2) is None  # a BUSY to another HELLO is nobody else's
+    assert rover.accept(first.seal(MsgType.COMMAND, 1.3, GO), 1.3) is not None  # undisturbed
+    # silence for SESSION_IDLE frees the rover; the first session still works until another opens
+    t = 1.3 + SESSION_IDLE + 0.01
+    assert rover.accept(second.hello(t), t) is not None and rover.reply is not None
+    assert second.accept(rover.reply, t) is not None
+    assert rover.accept(first.seal(MsgType.COMMAND, t, GO), t) is not None  # the first speaks again
+    # so the second's first datagram is refused: the first holds the rover again
+    assert rover.accept(second.seal(MsgType.RESET, t, 1), t + 0.01) is None
+    assert rover.counts["busy"] == 2 and rover.session.id == first.session.id
+    assert rover.accept(first.seal(MsgType.STOP, t + 0.1), t + 0.1) is not None  # the first ends
+    assert rover.accept(second.reseal(t + 0.2), t + 0.2) is not None  # the second's RESET, again
+    assert rover.session.id == second.session.id
+    assert rover.accept(first.seal(MsgType.COMMAND, t + 0.3, GO), t + 0.3) is None  # the first is out
+    assert rover.last_refusal == "session"
+
+
+def test_a_retransmission_has_the_same_counter_and_acts_once():
+    host, rover = _pair(KEY)
+    data = host.seal(MsgType.COMMAND, 1.0, GO)
+    again = host.reseal(1.05)
+    assert again != data and HEADER.unpack_from(again)[6] == HEADER.unpack_from(data)[6] == host.sent
+    assert rover.accept(again, 1.06) is not None  # the first copy was lost
+    assert rover.accept(data, 1.07) is None and rover.last_refusal == "duplicate"
+
+
+def test_extreme_counters_and_stamps_are_refused_without_ending_the_session():
+    """A key holder's datagram with counter 2**64 - 1 (or a stamp far ahead) is refused; the
+    session goes on with the next honest counter."""
+    host, rover = LinkEnd("host", KEY), LinkEnd("rover", KEY)
+    _open(host, rover, 10.0)
+    sid, key = rover._pending[next(iter(rover._pending))].session.id, None
+    assert rover.accept(host.seal(MsgType.RESET, 10.0, 0), 10.0) is not None
+    key = host.session.send_key
+    for counter in (2**64 - 1, 2**63, host.sent + MAX_COUNTER_GAP + 1):
+        data = encode(MsgType.COMMAND, Direction.HOST_TO_ROVER, sid, counter, 10.1, GO, key)
+        assert rover.accept(data, 10.1) is None and rover.last_refusal == "counter_jump"
+    for stamp in (1e300, 10.1 + 3600.0):
+        data = encode(MsgType.COMMAND, Direction.HOST_TO_ROVER, sid, host.sent + 5, stamp, GO, key)
+        assert rover.accept(data, 10.1) is None and rover.last_refusal == "future"
+    data = encode(MsgType.COMMAND, Direction.HOST_TO_ROVER, sid, host.sent + 5, -1e300, GO, key)
+    assert rover.accept(data, 10.1) is None and rover.last_refusal == "stale"
+    assert rover.accept(host.seal(MsgType.COMMAND, 10.2, GO), 10.2) is not None
+    assert rover.accept(host.seal(MsgType.COMMAND, 10.25, GO), 10.25) is not None
+    c = rover.counts
+    assert (c["counter_jump"], c["future"], c["stale"]) == (3, 2, 1)
+
+
 # -- keys ------------------------------------------------------------------------------
 
 
@@ -268,7 +380,7 @@ def test_one_key_loader_takes_hex_or_base64_text_with_whitespace_and_refuses_the
     with pytest.raises(ValueError, match="not text"):
         load_key(tmp_path / "binary")
     (tmp_path / "junk").write_text("not a key at all!\n")
-    with pytest.raises(ValueError, match="neither hex nor base64"):
+    with pytest.raises(ValueError, match="neither hex nor canonical base64"):
         load_key(tmp_path / "junk")
     (tmp_path / "empty").write_text("\n")
     with pytest.raises(ValueError, match="empty"):
@@ -279,6 +391,34 @@ def test_one_key_loader_takes_hex_or_base64_text_with_whitespace_and_refuses_the
         generate_key(tmp_path / "new")
     with pytest.raises(ValueError, match="too short"):
         LinkEnd("host", b"short")
+
+
+def test_keys_people_have_are_read_and_passphrases_and_patterns_refused(tmp_path):
+    import base64
+    import secrets
+
+    raw = secrets.token_bytes(48)
+    hexed = raw.hex()
+    (tmp_path / "xxd").write_text(hexed[:60] + "\n" + hexed[60:] + "\n")  # `xxd -p`: 30 bytes a line
+    wrapped = base64.b64encode(raw).decode()
+    (tmp_path / "b64").write_text(wrapped[:40] + "\n" + wrapped[40:] + "\n")  # `base64 -w 40`
+    (tmp_path / "upper").write_text(hexed.upper())
+    (tmp_path / "spaced").write_text(" ".join(hexed[i : i + 4] for i in range(0, len(hexed), 4)))
+    for name in ("xxd", "b64", "upper", "spaced"):
+        assert load_key(tmp_path / name) == raw, name
+    refused = {
+        "passphrase": ("correcthorsebatterystaplezoerover\n", "passphrase"),
+        "words": ("correct horse battery staple zoe\n", "passphrase"),
+        "zero": ("00" * 32 + "\n", "not random"),
+        "pattern": ("deadbeef" * 8 + "\n", "not random"),
+        "b64zero": (base64.b64encode(bytes(32)).decode(), "not random"),
+        "unpadded": (base64.b64encode(raw[:32]).decode().rstrip("="), "neither hex nor canonical base64"),
+    }
+    for name, (text, reason) in refused.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(ValueError, match=reason) as err:
+            load_key(tmp_path / name)
+        assert "zoe keygen" in str(err.value), name  # and it says what was expected
 
 
 # -- safety --------------------------------------------------------------------------

@@ -138,7 +138,10 @@ def _fake_rover(states):
                 continue
             k = 0 if msg.type == MsgType.RESET else min(k + 1, len(states) - 1)
             state = State(states[k], True, False, msg.counter)  # the answer to this datagram
-            sock.sendto(gate.seal(MsgType.STATE, time.monotonic(), state), peer)
+            try:
+                sock.sendto(gate.seal(MsgType.STATE, time.monotonic(), state), peer)
+            except OSError:  # closed by the test meanwhile
+                return
 
     threading.Thread(target=serve, daemon=True).start()
     return sock, stop
@@ -177,7 +180,7 @@ def test_one_sequence_of_rover_states_ends_the_same_in_the_simulator_and_on_the_
             b, rb, tb, ub, ib = hardware.step(action)
             assert a.tobytes() == b.tobytes() and (ra, ta, ua) == (rb, tb, ub)
             assert ia == {key: ib[key] for key in ia}  # the hardware adds only its link counters
-            assert set(ib) - set(ia) == {"link", "watchdog_tripped"}
+            assert set(ib) - set(ia) == {"link", "watchdog_tripped", "watchdog_trips"}
             # the simulator scored its truth; under ideal sensing the estimate is that truth
             assert (expected[2], expected[3], expected[4]["failure"]) == (ta, ua, ia["failure"]), k
             assert ra == pytest.approx(expected[1], abs=1e-9)

@@ -37,6 +37,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from zoe_env.hardware.protocol import REFUSALS
 from zoe_env.interface import DEFAULT_TRACK, OBS_FIELDS, STATE_FIELDS, RoverState, read_observation
 
 __all__ = [
@@ -52,17 +53,7 @@ __all__ = [
 _PARTS = {"steer": ("front", "rear"), "wheel_rates": ("fl", "fr", "rl", "rr")}
 # the counters of zoe_env.hardware.protocol.LinkEnd, each logged (0 when it never counted);
 # "malformed" sums the malformed_<reason> counters
-LINK_COUNTERS = (
-    "received",
-    "accepted",
-    "session",
-    "direction",
-    "auth",
-    "duplicate",
-    "out_of_order",
-    "stale",
-    "malformed",
-)
+LINK_COUNTERS = ("received", "accepted", *REFUSALS, "malformed")
 _TERRAIN_POINTS = 120  # the terrain mesh's most vertices along one side (a drawing, not the physics)
 
 
@@ -183,7 +174,9 @@ class RoverView:
     """Publish one rover's session to an MCAP file (``mcap_path``), a live view (``live_port``), or both.
 
     ``live_port`` serves the Foxglove WebSocket protocol on ``host`` (loopback by default; 0 picks
-    a free port, then :attr:`port` tells it). Every message is stamped with the wall clock.
+    a free port, then :attr:`port` tells it). Every message is stamped with ``clock`` (ns): the
+    wall clock by default, a simulation's own time for a simulated run; the log's ``zoe_env``
+    metadata names which (``clock``: ``wall`` or ``simulated``).
     """
 
     def __init__(
@@ -193,6 +186,7 @@ class RoverView:
         host: str = "127.0.0.1",
         track: str = DEFAULT_TRACK,
         name: str = "zoe_env",
+        clock: Callable[[], int] | None = None,
     ) -> None:
         try:
             import foxglove
@@ -204,6 +198,7 @@ class RoverView:
         if mcap_path is None and live_port is None:
             raise ValueError("a RoverView needs an mcap_path, a live_port or both")
         self._messages = foxglove.messages
+        self.now_ns: Callable[[], int] = time.time_ns if clock is None else clock
         self.context = foxglove.Context()
         self.track = track
         ctx = self.context
@@ -227,7 +222,8 @@ class RoverView:
             self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=ctx)
             from zoe_env import __version__
 
-            self._writer.write_metadata("zoe_env", {"version": __version__, "log_format": "2"})
+            kind = "wall" if clock is None else "simulated"
+            self._writer.write_metadata("zoe_env", {"version": __version__, "log_format": "2", "clock": kind})
         if live_port is not None:
             self.server = foxglove.start_server(name=name, host=host, port=live_port, context=ctx)
         self.port: int | None = None if self.server is None else int(self.server.port)
@@ -242,13 +238,13 @@ class RoverView:
         x, y, z, w = _quaternion(rotation)
         channel.log(
             m.FrameTransform(
-                timestamp=m.Timestamp.from_epoch_secs(time.time()),
+                timestamp=m.Timestamp.from_epoch_secs(self.now_ns() / 1e9),
                 parent_frame_id=parent,
                 child_frame_id=child,
                 translation=m.Vector3(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
                 rotation=m.Quaternion(x=x, y=y, z=z, w=w),
             ),
-            log_time=time.time_ns(),
+            log_time=self.now_ns(),
         )
 
     def pose(self, state: RoverState) -> None:
@@ -272,7 +268,7 @@ class RoverView:
     def _entity(self, frame: str, entity_id: str, **primitives: Any) -> Any:
         m = self._messages
         return m.SceneEntity(
-            timestamp=m.Timestamp.from_epoch_secs(time.time()),
+            timestamp=m.Timestamp.from_epoch_secs(self.now_ns() / 1e9),
             frame_id=frame,
             id=entity_id,
             frame_locked=True,
@@ -289,7 +285,7 @@ class RoverView:
             color=m.Color(r=0.1, g=0.6, b=1.0, a=1.0),
         )
         scene = m.SceneUpdate(entities=[self._entity("odom", "path", lines=[line])])
-        self.scene_channel.log(scene, log_time=time.time_ns())
+        self.scene_channel.log(scene, log_time=self.now_ns())
 
     def terrain_scene(self, heights: np.ndarray, length: float, width: float) -> None:
         """Publish the terrain (entity ``terrain``): ``heights`` (rows along y, columns along x), map-centred.
@@ -320,7 +316,7 @@ class RoverView:
             points=points, color=m.Color(r=0.55, g=0.5, b=0.42, a=1.0), indices=indices
         )
         scene = m.SceneUpdate(entities=[self._entity("map", "terrain", triangles=[mesh])])
-        self.scene_channel.log(scene, log_time=time.time_ns())
+        self.scene_channel.log(scene, log_time=self.now_ns())
 
     # -- JSON with named fields -----------------------------------------------------------
 
@@ -330,13 +326,13 @@ class RoverView:
         """Publish the rover's reading (``/zoe/state``) and its pose estimate (``/zoe/pose``)."""
         values = dict(zip([n for n, _, _ in _STATE_NAMES], state.values(), strict=True))
         self.state_channel.log(
-            {**values, "armed": armed, "watchdog_tripped": watchdog_tripped}, log_time=time.time_ns()
+            {**values, "armed": armed, "watchdog_tripped": watchdog_tripped}, log_time=self.now_ns()
         )
         self.pose(state)
 
     def observation(self, obs: Any) -> None:
         """Publish an observation of this view's track by field name."""
-        self.observation_channel.log(_flatten(read_observation(obs, self.track)), log_time=time.time_ns())
+        self.observation_channel.log(_flatten(read_observation(obs, self.track)), log_time=self.now_ns())
 
     def command(self, wheel_rates: Sequence[float], arm: bool) -> None:
         """Publish a wheel command (rad/s, FL FR RL RR)."""
@@ -345,7 +341,7 @@ class RoverView:
             f"wheel_rate_{w}": r for w, r in zip(_PARTS["wheel_rates"], rates, strict=True)
         }
         msg["arm"] = bool(arm)
-        self.command_channel.log(msg, log_time=time.time_ns())
+        self.command_channel.log(msg, log_time=self.now_ns())
 
     def step(self, info: dict[str, Any], reward: float) -> None:
         """Publish a control step's errors (from the env's ``info``) and reward."""
@@ -359,7 +355,7 @@ class RoverView:
                 "cross_track_error": float(info["cross_track_error"]),
                 "reward": float(reward),
             },
-            log_time=time.time_ns(),
+            log_time=self.now_ns(),
         )
 
     def link(self, counts: dict[str, int], watchdog_tripped: bool) -> None:
@@ -367,7 +363,7 @@ class RoverView:
         msg: dict[str, Any] = {c: int(counts.get(c, 0)) for c in LINK_COUNTERS}
         msg["malformed"] = sum(int(v) for k, v in counts.items() if k.startswith("malformed_"))
         msg["watchdog_tripped"] = bool(watchdog_tripped)
-        self.link_channel.log(msg, log_time=time.time_ns())
+        self.link_channel.log(msg, log_time=self.now_ns())
 
     def close(self) -> None:
         """Finish the MCAP file and stop the live view; safe to call twice."""
@@ -396,7 +392,8 @@ class FoxgloveRecorder(gym.Wrapper[Any, Any, Any, Any]):
     """Log a simulated env's episodes to MCAP and/or serve them live: ``zoe run --log/--foxglove``.
 
     Publishes every channel of :class:`RoverView`, the true pose and the terrain included (the
-    simulator has them); ``close()`` finishes the file.
+    simulator has them), stamped with simulated time: one control period per step, the episodes
+    one after the other; ``close()`` finishes the file.
     """
 
     def __init__(
@@ -404,11 +401,16 @@ class FoxgloveRecorder(gym.Wrapper[Any, Any, Any, Any]):
     ) -> None:
         super().__init__(env)
         base: Any = env.unwrapped
-        self.view = RoverView(mcap_path, live_port, track=getattr(base, "track", DEFAULT_TRACK))
+        self._dt_ns = round(float(base.dt) * 1e9)
+        self._sim_ns = 0
+        self.view = RoverView(
+            mcap_path, live_port, track=getattr(base, "track", DEFAULT_TRACK), clock=lambda: self._sim_ns
+        )
         self._backend = base.backend
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
+        self._sim_ns += self._dt_ns  # a new episode starts one period after the last one ended
         base: Any = self.env.unwrapped
         length = float(base.task.episode.length)
         self.view.path_scene(float(base.turn_radius), length)
@@ -419,6 +421,7 @@ class FoxgloveRecorder(gym.Wrapper[Any, Any, Any, Any]):
 
     def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
+        self._sim_ns += self._dt_ns
         from zoe_env.geometry import ZOE
 
         rates = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0) * ZOE.wheel_rate_limit

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+import signal
+from typing import TYPE_CHECKING, Any
 
 from zoe_env.config import parse_kwargs
 from zoe_env.drive import foxglove_argument
+
+if TYPE_CHECKING:
+    from zoe_env.hardware.emulator import RoverEmulator
 
 __all__ = [
     "add_emulate_arguments",
@@ -94,10 +98,12 @@ def emulate_main(args: argparse.Namespace) -> int:
     faults = Faults(args.delay_ms, args.loss, args.duplicate, args.reorder, args.corrupt)
     env_id, kwargs = _emulated_scenario(args)
     view, hook = None, None
+    emulator: list[RoverEmulator] = []  # the clock of a lockstep log reads the emulator's time
     if args.log or args.foxglove is not None:
         from zoe_env.foxglove_view import RoverView, emulator_publisher
 
-        view = RoverView(args.log, args.foxglove, name="zoe_env emulator")
+        clock = None if args.realtime else (lambda: round(emulator[0].sim_time * 1e9) if emulator else 0)
+        view = RoverView(args.log, args.foxglove, name="zoe_env emulator", clock=clock)
         hook = emulator_publisher(view)
     try:
         emu = RoverEmulator(
@@ -112,16 +118,35 @@ def emulate_main(args: argparse.Namespace) -> int:
             on_step=hook,
         )
     except (ValueError, TypeError) as err:
+        if view is not None:
+            view.close()
         raise SystemExit(f"zoe emulate: {err}") from None
+    emulator.append(emu)
     mode = "realtime" if args.realtime else "lockstep"
     auth = "HMAC-SHA256" if key is not None else "unauthenticated"
     print(f"zoe emulate: {env_id} on udp://{emu.address[0]}:{emu.address[1]} ({mode}, {auth})", flush=True)
     if view is not None and view.port is not None:
         print(f"zoe emulate: live Foxglove view on ws://127.0.0.1:{view.port}", flush=True)
-    emu.serve(args.duration)
-    if view is not None:
-        view.close()
-    print(f"link counters: {dict(emu.gate.counts)}; watchdog trips: {emu.watchdog.trips}")
+    stopped_by: list[str] = []
+
+    def on_signal(signum: int, frame: Any) -> None:  # SIGTERM (timeout, systemd, docker stop) or SIGINT
+        stopped_by.append(signal.Signals(signum).name)
+        emu.stop_serving()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        emu.serve(args.duration)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if view is not None:
+            view.close()  # a complete MCAP file, however serving ended
+    if stopped_by:
+        print(f"zoe emulate: stopped by {stopped_by[0]}")
+    print(
+        f"link counters: {dict(emu.gate.counts)}; rover refusals: {dict(emu.refused)}; "
+        f"watchdog trips: {emu.watchdog.trips}"
+    )
     return 0
 
 

@@ -5,12 +5,19 @@ its pose estimate, the roll-inferred Δh_robot, the encoders with their offsets)
 simulator's truth. ``zoe emulate --port PORT`` binds to loopback by default.
 
 In *lockstep* mode the simulation advances one control period per host tick: a COMMAND, or a
-HOLD (a tick without a fresh command, which is how a host stalls in lockstep). Faults act in
-simulated time: ``delay_ms`` delays each command's effect, ``loss`` drops datagrams both ways, and
-the watchdog counts simulated seconds, so a run of HOLD ticks longer than its timeout trips it. In
-*realtime* mode the simulation runs at its control rate against the wall clock and sends a state
-every period; delay, loss, duplication, reordering and corruption act there too, on the wall
-clock.
+HOLD (a tick without a fresh command, which is how a host stalls in lockstep), and answers it with
+a STATE. A tick is its counter: a retransmitted tick (the same counter, its answer lost) is
+answered again without a second period, so whatever the faults, the rover simulates exactly one
+period per host tick. Faults act in simulated time: ``delay_ms`` delays each command's effect,
+``loss`` drops datagrams both ways, and the watchdog counts simulated seconds, so a run of HOLD
+ticks longer than its timeout trips it. In *realtime* mode the simulation runs at its control rate
+against the wall clock and sends a state every period; delay, loss, duplication, reordering and
+corruption act there too, on the wall clock.
+
+Every datagram is applied or refused with a counted reason: the link's own in ``gate.counts``
+(:class:`zoe_env.hardware.protocol.LinkEnd`), the rover's in :attr:`RoverEmulator.refused`
+(``no_episode``: a tick before the first RESET; ``bad_seed``: a negative seed; ``internal``: an
+error the emulator did not foresee, which it survives).
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from zoe_env.config import episode_streams
-from zoe_env.hardware.protocol import Command, LinkEnd, Message, MsgType, State
+from zoe_env.hardware.protocol import Command, LinkEnd, Message, MsgType, Pacing, State
 from zoe_env.hardware.safety import DEFAULT_WATCHDOG_TIMEOUT, CommandLimiter, Watchdog
 from zoe_env.task import BackendFault
 
@@ -76,7 +83,8 @@ class RoverEmulator:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.address = self.sock.getsockname()
-        self.gate = LinkEnd("rover", key)
+        self.gate = LinkEnd("rover", key, pacing=Pacing.LOCKSTEP if lockstep else Pacing.REALTIME)
+        self.refused: collections.Counter[str] = collections.Counter()
         self.watchdog = Watchdog(DEFAULT_WATCHDOG_TIMEOUT if watchdog_timeout is None else watchdog_timeout)
         self.limiter = CommandLimiter()
         self.armed = False
@@ -89,6 +97,7 @@ class RoverEmulator:
         self._command = (0.0, 0.0, 0.0, 0.0)
         self.applied: list[tuple[float, float, float, float]] = []  # every wheel command applied
         self._reading: Any = None
+        self.episode_start: Any = None  # the reading at the last RESET (the truth included)
         self._seed = 0
         self.episodes = 0
         self._running = False
@@ -99,10 +108,11 @@ class RoverEmulator:
     def _send_state(self) -> None:
         if self._peer is None or self._reading is None or self.gate.session is None:
             return
-        state = State(self._reading.state, self.armed, self.watchdog.tripped, self._ack)
+        state = State(self._reading.state, self.armed, self.watchdog.tripped, self._ack, self.watchdog.trips)
         self._transmit(self.gate.seal(MsgType.STATE, time.monotonic(), state))
 
-    def _transmit(self, data: bytes) -> None:
+    def _transmit(self, data: bytes, to: tuple[str, int] | None = None) -> None:
+        """Send ``data`` to ``to`` (default: the live session's host) through the injected faults."""
         f = self.faults
         if self._rng.random() < f.loss:
             return
@@ -113,11 +123,12 @@ class RoverEmulator:
         if self._held is None and self._rng.random() < f.reorder:
             self._held = data  # sent after the next one
             return
-        assert self._peer is not None
+        peer = to if to is not None else self._peer
+        assert peer is not None
         for _ in range(copies):
-            self.sock.sendto(data, self._peer)
+            self.sock.sendto(data, peer)
         if self._held is not None:
-            self.sock.sendto(self._held, self._peer)
+            self.sock.sendto(self._held, peer)
             self._held = None
 
     # -- the rover -----------------------------------------------------------------
@@ -156,6 +167,7 @@ class RoverEmulator:
     def _reset(self, seed: int) -> None:
         self._seed = seed
         self._reading = self.backend.reset(seed, episode_streams(seed))
+        self.episode_start = self._reading
         self.episodes += 1
         self.armed = False
         self.limiter.reset()
@@ -164,29 +176,50 @@ class RoverEmulator:
         self.watchdog = Watchdog(self.watchdog.timeout)
 
     def handle(self, data: bytes, addr: tuple[str, int], now: float) -> Message | None:
-        """Process one datagram received at ``now`` (simulated time in lockstep, the wall clock otherwise)."""
+        """Process one datagram received at ``now`` (simulated time in lockstep, the wall clock otherwise).
+
+        Returns the message when it was applied, None when it was lost or refused (counted).
+        """
         if self._rng.random() < self.faults.loss:
             return None  # lost on the way in
-        # staleness is judged on the wall clock (the sender's stamps are wall-clock times)
+        # staleness and idle sessions are judged on the wall clock (the sender stamps wall-clock times)
         msg = self.gate.accept(data, time.monotonic())
+        if self.gate.reply is not None:  # a WELCOME or BUSY, to the HELLO's sender
+            self._transmit(self.gate.reply, addr)
         if msg is None:
+            if self.gate.last_refusal == "duplicate" and self.lockstep:
+                self._send_state()  # a tick sent again: its answer was lost; no second period
             return None
-        self._peer = addr
-        if msg.type != MsgType.HELLO:
-            self._ack = msg.counter  # the states from now on answer this datagram
         if msg.type == MsgType.HELLO:
-            self._transmit(self.gate.welcome(msg, time.monotonic()))
-        elif msg.type == MsgType.RESET:
+            return msg
+        self._peer = addr  # an authenticated datagram of the live session: its host is here
+        try:
+            return self._apply_message(msg, now)
+        except Exception:  # the rover outlives any datagram; the reason is counted
+            self.refused["internal"] += 1
+            return None
+
+    def _apply_message(self, msg: Message, now: float) -> Message | None:
+        if msg.type == MsgType.RESET:
             assert isinstance(msg.body, int)
+            if msg.body < 0:
+                self.refused["bad_seed"] += 1
+                return None
+            self._ack = msg.counter
             self._reset(msg.body)
             self._send_state()
         elif msg.type == MsgType.STOP:
+            self._ack = msg.counter
             self.armed = False
             self._pending.clear()
             self._command = (0.0, 0.0, 0.0, 0.0)
             if self.lockstep:
                 self._send_state()
         elif msg.type in (MsgType.COMMAND, MsgType.HOLD):
+            if self._reading is None:
+                self.refused["no_episode"] += 1  # nothing to drive before the first RESET
+                return None
+            self._ack = msg.counter  # the states from now on answer this datagram
             if msg.type == MsgType.COMMAND:
                 assert isinstance(msg.body, Command)
                 self._apply(msg.body, now)
@@ -224,10 +257,16 @@ class RoverEmulator:
                     except OSError:  # closed meanwhile by shutdown()
                         break
                     next_tick += self.dt
+                    if next_tick <= time.monotonic():  # behind (idle before a RESET, or slow): skip
+                        next_tick = time.monotonic() + self.dt
         except KeyboardInterrupt:
             pass
         finally:
             self.close()
+
+    def stop_serving(self) -> None:
+        """Make :meth:`serve` return within one socket timeout (safe in a signal handler)."""
+        self._running = False
 
     def shutdown(self) -> None:
         """Stop serving (from another thread) and close the socket."""

@@ -20,7 +20,7 @@ from urllib.parse import urlparse
 
 from zoe_env.config import CommandConfig, EpisodeConfig, config_group
 from zoe_env.env import RoverEnv
-from zoe_env.hardware.protocol import Command, LinkEnd, MsgType, State
+from zoe_env.hardware.protocol import SESSION_IDLE, Command, LinkEnd, MsgType, Pacing, State
 from zoe_env.hardware.safety import CommandLimiter
 from zoe_env.interface import DEFAULT_TRACK
 from zoe_env.task import BackendFault, DrivingTask, Reading
@@ -28,6 +28,9 @@ from zoe_env.task import BackendFault, DrivingTask, Reading
 __all__ = ["LinkBackend", "LinkLost", "ZoeHardwareEnv", "parse_address"]
 
 _ZERO = (0.0, 0.0, 0.0, 0.0)
+# Seconds the host waits for a session and for an episode's first state. Assumed: covers a rover
+# freed by another host's silence (SESSION_IDLE) plus a few retransmissions at 500 ms round trips.
+CONNECT_TIMEOUT = 5.0
 
 
 class LinkLost(BackendFault):
@@ -47,9 +50,12 @@ def parse_address(address: str) -> tuple[str, int]:
 class LinkBackend:
     """The rover over the wire protocol: commands out (limited), readings in, a zero command last.
 
-    ``step`` limits and sends the wheel command, retransmitting each control period, and waits for
-    the next state; no state for ``link_timeout`` seconds raises :class:`LinkLost`. The first
-    :meth:`reset` opens the link session (the handshake of ``docs/protocol.md``).
+    The first :meth:`reset` opens the link session (the handshake of ``docs/protocol.md``),
+    waiting up to ``connect_timeout`` seconds, through a rover that answers BUSY while another
+    host drives it. ``step`` limits and sends the wheel command and waits for a state, as the
+    rover's WELCOME says it runs: from a lockstep rover the state that answers this command
+    (retransmitted, same counter, until it comes), from a realtime rover the newest state. No
+    state for ``link_timeout`` seconds raises :class:`LinkLost`.
     """
 
     def __init__(
@@ -60,11 +66,13 @@ class LinkBackend:
         link_timeout: float = 0.5,
         send_hook: Callable[[bytes], None] | None = None,
         view: Any = None,
+        connect_timeout: float = CONNECT_TIMEOUT,
     ) -> None:
         self.remote = parse_address(address)
         self.key = key
         self.dt = float(dt)
         self.link_timeout = float(link_timeout)
+        self.connect_timeout = float(connect_timeout)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1" if self.remote[0] in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
         self.gate = LinkEnd("host", key)
@@ -72,12 +80,21 @@ class LinkBackend:
         self.sent_commands: list[tuple[tuple[float, float, float, float], bool]] = []
         self.last_state: State | None = None
         self.last: Reading | None = None  # the last reading, as the rover sent it
+        self.rtt: float | None = None  # smoothed round trip (s), from answers not retransmitted
         self._send_hook = send_hook
         self._armed = False
         self._closed = False
+        self._trips_seen = 0
+        self._tripped = False
+        self.busy = False  # the rover answered BUSY to this host's last HELLO
         self.view = view  # a zoe_env.foxglove_view.RoverView, or None
 
     # -- the link ---------------------------------------------------------------
+
+    def _emit(self, data: bytes) -> None:
+        if self._send_hook is not None:
+            self._send_hook(data)
+        self.sock.sendto(data, self.remote)
 
     def _send(self, msg_type: MsgType, body: Any = None) -> int:
         """Send one datagram; return its counter (0 for a HELLO)."""
@@ -90,64 +107,122 @@ class LinkBackend:
             self.sent_commands.append((body.wheel_rates, body.arm))
             if self.view is not None:
                 self.view.command(body.wheel_rates, body.arm)
-        if self._send_hook is not None:
-            self._send_hook(data)
-        self.sock.sendto(data, self.remote)
+        self._emit(data)
         return 0 if msg_type == MsgType.HELLO else self.gate.sent
+
+    def _resend(self) -> None:
+        """Send the last datagram again, same counter: the rover acts on it at most once."""
+        self._emit(self.gate.reseal(time.monotonic()))
 
     def _command(self, rates: tuple[float, float, float, float], arm: bool) -> int:
         return self._send(MsgType.COMMAND, Command(rates, arm))
 
+    def _retry_interval(self) -> float:
+        """Seconds before a datagram without an answer is sent again: a period, or 1.2 round trips."""
+        return max(self.dt, 1.2 * self.rtt) if self.rtt is not None else self.dt
+
     def _wait(
-        self, resend: Callable[[], object] | None, want: MsgType = MsgType.STATE, after: int = 0
+        self,
+        resend: Callable[[], object] | None,
+        want: MsgType = MsgType.STATE,
+        after: int = 0,
+        timeout: float | None = None,
     ) -> Any:
-        """Return the body of the next accepted message of type ``want``, resending every period.
+        """Return the body of the next accepted message of type ``want``, resending while it is due.
 
         A STATE counts only when it answers host datagram ``after`` or a later one (its ``ack``):
-        a state sent before the rover acted on it is stale. Returns None when ``link_timeout``
-        passes first.
+        a state sent before the rover acted on it is stale. A WELCOME wait notes BUSY answers in
+        :attr:`busy` and goes on. Returns None when ``timeout`` (default ``link_timeout``) passes.
         """
-        deadline = time.monotonic() + self.link_timeout
-        next_resend = time.monotonic() + self.dt
+        start = time.monotonic()
+        deadline = start + (self.link_timeout if timeout is None else timeout)
+        next_resend = start + self._retry_interval()
+        resent = False
         while True:
             now = time.monotonic()
             if now >= deadline:
                 return None
+            if resend is not None and now >= next_resend:
+                resend()
+                resent = True
+                next_resend = now + self._retry_interval()
             self.sock.settimeout(max(1e-3, min(deadline, next_resend) - now))
             try:
                 data, _ = self.sock.recvfrom(2048)
             except TimeoutError:
-                if resend is not None and time.monotonic() >= next_resend:
-                    resend()
-                    next_resend += self.dt
                 continue
             msg = self.gate.accept(data, time.monotonic())
+            if msg is not None and msg.type == MsgType.BUSY and want == MsgType.WELCOME:
+                self.busy = True
+                continue
             if msg is None or msg.type != want:
                 continue
+            if isinstance(msg.body, State) and msg.body.ack < after:
+                continue
+            if want == MsgType.WELCOME or after > 0:  # an answer to this very datagram
+                # Karn's rule: only an answer to a datagram sent once times the link (the first
+                # estimate may come from one sent again: too long, so retransmissions only slow)
+                sample = time.monotonic() - start
+                if self.rtt is None:
+                    self.rtt = sample
+                elif not resent:
+                    self.rtt = 0.875 * self.rtt + 0.125 * sample
             if want == MsgType.WELCOME:
                 return msg.body
             assert isinstance(msg.body, State)
-            if msg.body.ack < after:
-                continue
-            if self.view is not None:
-                self.view.state(msg.body.rover, msg.body.armed, msg.body.watchdog_tripped)
-            self.last_state = msg.body
-            self.last = Reading(msg.body.rover, None)
-            return msg.body
+            return self._take(msg.body)
+
+    def _take(self, state: State) -> State:
+        if self.view is not None:
+            self.view.state(state.rover, state.armed, state.watchdog_tripped)
+        if state.watchdog_tripped or state.watchdog_trips > self._trips_seen:
+            self._tripped = True
+        self._trips_seen = state.watchdog_trips
+        self.last_state = state
+        self.last = Reading(state.rover, None)
+        return state
+
+    def _newest_state(self) -> State | None:
+        """Return the newest state already received (a realtime rover streams them), or None."""
+        newest = None
+        self.sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(2048)
+                except (BlockingIOError, InterruptedError):
+                    break
+                msg = self.gate.accept(data, time.monotonic())
+                if msg is not None and msg.type == MsgType.STATE:
+                    assert isinstance(msg.body, State)
+                    newest = msg.body
+        finally:
+            self.sock.setblocking(True)
+        return None if newest is None else self._take(newest)
 
     def _wait_state(self, resend: Callable[[], object] | None, after: int) -> State | None:
-        """Return the next valid state answering datagram ``after``, resending every period; None
-        when the link is lost."""
-        state: State | None = self._wait(resend, MsgType.STATE, after)
+        """Return the next state for datagram ``after``: its answer from a lockstep rover, the newest
+        from a realtime one; None when the link is lost."""
+        realtime = self.gate.pacing == Pacing.REALTIME
+        state: State | None = self._newest_state() if realtime else None
+        if state is None:
+            state = self._wait(resend, MsgType.STATE, 0 if realtime else after)
         return state
 
     def connect(self) -> None:
-        """Open the link session: HELLO until the rover's WELCOME (``link_timeout``)."""
+        """Open the link session: HELLO (the same nonce each time) until the rover's WELCOME."""
         self.gate.restart()
+        self.busy = False
         self._send(MsgType.HELLO)
-        if self._wait(lambda: self._send(MsgType.HELLO), MsgType.WELCOME) is None:
+        welcome = self._wait(lambda: self._send(MsgType.HELLO), MsgType.WELCOME, timeout=self.connect_timeout)
+        if welcome is None:
+            if self.busy:
+                raise ConnectionError(
+                    f"the rover at {self.remote} is busy: another host's session holds it (it frees "
+                    f"after that host's STOP or {SESSION_IDLE:g} s of its silence)"
+                )
             raise ConnectionError(
-                f"no session with the rover at {self.remote} within {self.link_timeout} s: is it "
+                f"no session with the rover at {self.remote} within {self.connect_timeout} s: is it "
                 "running, and does it hold the same key (zoe_env.hardware.load_key)?"
             )
 
@@ -164,9 +239,11 @@ class LinkBackend:
             self.connect()
         seed = int(seed) % 2**63
         sent = self._send(MsgType.RESET, seed)
-        st = self._wait_state(lambda: self._send(MsgType.RESET, seed), sent)
+        # the rover builds its episode (an emulator its terrain): up to connect_timeout
+        st = self._wait(self._resend, MsgType.STATE, sent, timeout=self.connect_timeout)
         if st is None:
-            raise ConnectionError(f"no state from the rover at {self.remote} within {self.link_timeout} s")
+            raise ConnectionError(f"no state from the rover at {self.remote} within {self.connect_timeout} s")
+        self._trips_seen, self._tripped = st.watchdog_trips, False
         self._armed = True
         return Reading(st.rover, None)
 
@@ -176,8 +253,9 @@ class LinkBackend:
             raise RuntimeError("call reset() before step()")
         try:
             limited = self.limiter([float(r) for r in wheel_rates], self.dt)
+            self._tripped = False
             sent = self._command(limited, True)
-            st = self._wait_state(lambda: self._command(limited, True), sent)
+            st = self._wait_state(self._resend, sent)
         except BaseException:
             self.stop()
             raise
@@ -195,14 +273,18 @@ class LinkBackend:
         if not self._armed:
             raise RuntimeError("call reset() before hold()")
         sent = self._send(MsgType.HOLD)
-        return self._wait_state(lambda: self._send(MsgType.HOLD), sent)
+        return self._wait_state(self._resend, sent)
 
     def step_info(self) -> dict[str, Any]:
-        """Return the link's counters and the rover's status for ``info``."""
-        st = self.last_state
+        """Return the link's counters and what the rover's watchdog did for ``info``.
+
+        ``watchdog_tripped``: the watchdog was tripped, or tripped again, since the last step;
+        ``watchdog_trips``: its trips this episode, as the rover counts them.
+        """
         return {
             "link": dict(self.gate.counts),
-            "watchdog_tripped": bool(st is not None and st.watchdog_tripped),
+            "watchdog_tripped": self._tripped,
+            "watchdog_trips": self._trips_seen,
         }
 
     def end_episode(self) -> None:
@@ -214,12 +296,14 @@ class LinkBackend:
         return {}
 
     def stop(self) -> None:
-        """Send a zero command and a STOP (disarm)."""
+        """Send a zero command and a STOP (disarm); the STOP three times, as loss may take one."""
         if self._closed or self.gate.session is None:
             return
         self.limiter.reset()
         self._command(_ZERO, False)
         self._send(MsgType.STOP)
+        for _ in range(2):
+            self._resend()
         self._armed = False
 
     def close(self) -> None:
@@ -252,6 +336,7 @@ class ZoeHardwareEnv(RoverEnv):
     | `episode` | `EpisodeConfig(length=9.0)` | length, limits, control rate, stuck rule, reward |
     | `track` | `"path_following"` | the observation track |
     | `link_timeout` | `0.5` | seconds without state before the link counts as lost |
+    | `connect_timeout` | `5.0` | seconds for the session and for each episode's first state |
     | `log_path` | `None` | write the session to this MCAP file (``zoe_env.foxglove_view``) |
     | `live_port` | `None` | serve the session as a live Foxglove view on loopback (0: a free port) |
 
@@ -272,6 +357,7 @@ class ZoeHardwareEnv(RoverEnv):
         send_hook: Callable[[bytes], None] | None = None,
         log_path: str | None = None,
         live_port: int | None = None,
+        connect_timeout: float = CONNECT_TIMEOUT,
     ) -> None:
         # the paper's ramp run by default: 0.15 m/s over 9 m
         command_cfg = config_group(CommandConfig, command, "command", {"speed": 0.15})
@@ -282,7 +368,7 @@ class ZoeHardwareEnv(RoverEnv):
             from zoe_env.foxglove_view import RoverView
 
             view = RoverView(log_path, live_port, track=track, name="zoe_env hardware")
-        backend = LinkBackend(address, key, dt, link_timeout, send_hook, view)
+        backend = LinkBackend(address, key, dt, link_timeout, send_hook, view, connect_timeout)
         super().__init__(backend, DrivingTask(episode_cfg, dt), command_cfg, track)
         self.link = backend
         self.gate = backend.gate

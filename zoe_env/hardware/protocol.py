@@ -1,4 +1,4 @@
-"""The Zoë wire protocol, version 2: UDP datagrams bound to one link session (``docs/protocol.md``).
+"""The Zoë wire protocol, version 3: UDP datagrams bound to one link session (``docs/protocol.md``).
 
 Pure Python (struct, zlib, hmac, secrets). Every datagram is::
 
@@ -9,12 +9,14 @@ Pure Python (struct, zlib, hmac, secrets). Every datagram is::
     crc      CRC-32 (zlib) u32 of everything before it
 
 A session starts with a handshake: the host sends HELLO with a fresh nonce, the rover answers
-WELCOME with the host's nonce and one of its own. Both derive the session's id and, with a shared
-key, one key per direction from the key and both nonces; every later datagram carries the session
-id, the sender's direction and a counter that rises by one per datagram in that direction, all
-inside the MAC. A datagram of another session, of the other direction, or with a counter not
-above the last one accepted never acts. :class:`LinkEnd` is either end's gate: it makes and
-checks datagrams and counts every outcome.
+WELCOME with the host's nonce and one of its own, derived from the host's and a secret of the
+rover's boot (so every copy of one HELLO gets the same WELCOME), or BUSY while another host's
+session is live. Both ends derive the session's id and, with a shared key, one key per direction
+from the key and both nonces; every later datagram carries the session id, the sender's
+direction and a counter that rises by one per datagram in that direction, all inside the MAC. A
+datagram of another session, of the other direction, or with a counter not above the last one
+accepted never acts; a HELLO whose nonce already opened a session opens nothing.
+:class:`LinkEnd` is either end's gate: it makes and checks datagrams and counts every outcome.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import os
 import secrets
 import struct
 import zlib
-from collections import Counter
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -38,12 +40,16 @@ from zoe_env.interface import STATE_SIZE, RoverState
 __all__ = [
     "HEADER",
     "MAGIC",
+    "MAX_COUNTER_GAP",
+    "REFUSALS",
+    "SESSION_IDLE",
     "VERSION",
     "Command",
     "Direction",
     "LinkEnd",
     "Message",
     "MsgType",
+    "Pacing",
     "ProtocolError",
     "State",
     "generate_key",
@@ -51,7 +57,7 @@ __all__ = [
 ]
 
 MAGIC = b"ZO"
-VERSION = 2
+VERSION = 3
 HEADER = struct.Struct("<2sBBBBQQdH")  # 32 bytes
 MAC_SIZE = 32
 CRC = struct.Struct("<I")
@@ -59,6 +65,17 @@ FLAG_SIGNED = 0x01
 MAX_DATAGRAM = 512
 NONCE_SIZE = 16
 MIN_KEY_BYTES = 16
+# A counter more than this far above the last one accepted is refused (``counter_jump``): 2**24
+# datagrams is days of a 20 Hz link lost, and a counter near 2**64 would end the session (every
+# later one would be ``out_of_order``).
+MAX_COUNTER_GAP = 2**24
+# The rover keeps at most this many handshakes pending (HELLOs answered, no datagram of them yet);
+# the oldest goes first.
+MAX_PENDING = 16
+# A live session that sent nothing for this long (s, the rover's wall clock) no longer holds the
+# rover: another host's HELLO is answered. Assumed: eight watchdog timeouts, so the wheels have
+# long stopped (in realtime) and a host that only stalls for a second keeps its rover.
+SESSION_IDLE = 2.0
 
 
 class MsgType(IntEnum):
@@ -71,6 +88,14 @@ class MsgType(IntEnum):
     HELLO = 5  # host -> rover: open a session (the host's nonce)
     WELCOME = 6  # rover -> host: the session (the host's nonce echoed, the rover's)
     HOLD = 7  # host -> rover: a control tick without a fresh command (the host stalls)
+    BUSY = 8  # rover -> host: the answer to a HELLO while another host's session is live
+
+
+class Pacing(IntEnum):
+    """How the rover's time runs, told in its WELCOME; the host paces its steps by it."""
+
+    LOCKSTEP = 1  # one control period per host tick (COMMAND or HOLD), one STATE in answer
+    REALTIME = 2  # the rover's clock: a STATE every control period, whatever the host sends
 
 
 class Direction(IntEnum):
@@ -82,9 +107,10 @@ class Direction(IntEnum):
 
 _TO_ROVER = {MsgType.COMMAND, MsgType.STOP, MsgType.RESET, MsgType.HELLO, MsgType.HOLD}
 # STATE: the rover's sensor fields and pose estimate (zoe_env.interface.STATE_FIELDS, f64 each,
-# paper frame, SI units), then armed u8, watchdog_tripped u8 and ack u64: the counter of the
-# last host datagram the rover acted on, so that the host knows which state answers which tick
-_STATE = struct.Struct(f"<{STATE_SIZE}dBBQ")
+# paper frame, SI units), then armed u8, watchdog_tripped u8, watchdog trips u32 (this episode)
+# and ack u64: the counter of the last host datagram the rover acted on, so that the host knows
+# which state answers which tick
+_STATE = struct.Struct(f"<{STATE_SIZE}dBBIQ")
 _COMMAND = struct.Struct("<4dB")  # wheel rates FL FR RL RR (rad/s), arm u8
 _RESET = struct.Struct("<q")  # seed
 _PAYLOAD_SIZE = {
@@ -93,8 +119,9 @@ _PAYLOAD_SIZE = {
     MsgType.STOP: 0,
     MsgType.RESET: _RESET.size,
     MsgType.HELLO: NONCE_SIZE,
-    MsgType.WELCOME: 2 * NONCE_SIZE,
+    MsgType.WELCOME: 2 * NONCE_SIZE + 1,  # host nonce, rover nonce, pacing u8
     MsgType.HOLD: 0,
+    MsgType.BUSY: NONCE_SIZE,  # host nonce
 }
 
 
@@ -106,29 +133,48 @@ class ProtocolError(ValueError):
         self.reason = reason
 
 
-def load_key(path: str | Path) -> bytes:
-    """Return the shared key of a key file: hex or base64 text, surrounding whitespace ignored, >= 16 bytes.
+_KEY_HELP = (
+    f"a key file holds >= {MIN_KEY_BYTES} random bytes as hex (zoe keygen, xxd -p, openssl rand -hex 32) "
+    "or base64 (openssl rand -base64 32, base64), line breaks allowed"
+)
 
+
+def load_key(path: str | Path) -> bytes:
+    """Return the shared key of a key file: hex or base64 text of >= 16 random bytes.
+
+    Whitespace anywhere is ignored, so ``xxd -p`` output and wrapped base64 read as one line.
     Both ends of a link read their key with this function (``zoe emulate --key-file``,
-    ``ZoeHardwareEnv(key=load_key(...))``). Raises ValueError saying what the file holds instead.
+    ``ZoeHardwareEnv(key=load_key(...))``). Raises ValueError saying what the file holds instead
+    and what was expected: binary data, a passphrase (letters only), base64 that is not in its
+    canonical form, a short key, or a key that is not random (fewer distinct byte values than half
+    its length: an all-zero or repeated pattern).
     """
     try:
-        text = Path(path).read_text(encoding="ascii").strip()
+        text = Path(path).read_text(encoding="ascii")
     except UnicodeDecodeError:
-        raise ValueError(f"key file {path}: not text; a key file holds hex or base64 text") from None
-    if not text:
-        raise ValueError(f"key file {path} is empty; it holds hex or base64 text of >= {MIN_KEY_BYTES} bytes")
-    key: bytes | None = None
-    if all(c in "0123456789abcdefABCDEF" for c in text) and len(text) % 2 == 0:
-        key = bytes.fromhex(text)
+        raise ValueError(f"key file {path}: not text; {_KEY_HELP}") from None
+    compact = "".join(text.split())
+    if not compact:
+        raise ValueError(f"key file {path} is empty; {_KEY_HELP}")
+    if all(c in "0123456789abcdefABCDEF" for c in compact) and len(compact) % 2 == 0:
+        key = bytes.fromhex(compact)
+    elif compact.isalpha():
+        raise ValueError(f"key file {path}: letters only, a passphrase, not a key; {_KEY_HELP}")
     else:
         try:
-            key = base64.b64decode(text, validate=True)
+            key = base64.b64decode(compact, validate=True)
         except (binascii.Error, ValueError):
-            raise ValueError(f"key file {path}: neither hex nor base64 text") from None
+            key = b""
+        if not key or base64.b64encode(key).decode("ascii") != compact:
+            raise ValueError(f"key file {path}: neither hex nor canonical base64 text; {_KEY_HELP}")
     if len(key) < MIN_KEY_BYTES:
         raise ValueError(
             f"key file {path}: a key of {len(key)} bytes is too short; at least {MIN_KEY_BYTES} are needed"
+        )
+    if len(set(key)) < len(key) // 2:
+        raise ValueError(
+            f"key file {path}: a key of {len(key)} bytes with only {len(set(key))} distinct byte values "
+            f"is not random (an all-zero or repeated key); {_KEY_HELP}"
         )
     return key
 
@@ -148,24 +194,29 @@ def generate_key(path: str | Path, nbytes: int = 32) -> bytes:
 class State:
     """The rover's reading (its sensors and estimates, as the observation needs them) and its status.
 
-    ``ack`` is the counter of the last host datagram the rover acted on (0: none yet this session).
+    ``ack`` is the counter of the last host datagram the rover acted on (0: none yet this session);
+    ``watchdog_trips`` counts the watchdog's trips this episode, so a trip between two states is
+    seen even when the watchdog was fed again before the next one.
     """
 
     rover: RoverState
     armed: bool
     watchdog_tripped: bool
     ack: int = 0
+    watchdog_trips: int = 0
 
     def pack(self) -> bytes:
         """Return the payload bytes."""
-        return _STATE.pack(*self.rover.values(), self.armed, self.watchdog_tripped, self.ack)
+        return _STATE.pack(
+            *self.rover.values(), self.armed, self.watchdog_tripped, self.watchdog_trips, self.ack
+        )
 
     @classmethod
     def unpack(cls, payload: bytes) -> State:
         """Return the state of a payload."""
         v = _STATE.unpack(payload)
         n = STATE_SIZE
-        return cls(RoverState.from_values(v[:n]), bool(v[n]), bool(v[n + 1]), int(v[n + 2]))
+        return cls(RoverState.from_values(v[:n]), bool(v[n]), bool(v[n + 1]), int(v[n + 3]), int(v[n + 2]))
 
 
 @dataclass(frozen=True)
@@ -197,7 +248,7 @@ class Message:
     session: int
     counter: int
     stamp: float  # the sender's monotonic clock (s)
-    body: Body  # int: the RESET seed; bytes: a handshake's nonces
+    body: Body  # int: the RESET seed; bytes: a handshake's nonces (and a WELCOME's pacing byte)
 
 
 def _payload(msg_type: MsgType, body: Body) -> bytes:
@@ -211,7 +262,7 @@ def _payload(msg_type: MsgType, body: Body) -> bytes:
         return body.pack()
     if msg_type == MsgType.RESET:
         return _RESET.pack(body if isinstance(body, int) else 0)
-    if msg_type in (MsgType.HELLO, MsgType.WELCOME):
+    if msg_type in (MsgType.HELLO, MsgType.WELCOME, MsgType.BUSY):
         assert isinstance(body, bytes) and len(body) == _PAYLOAD_SIZE[msg_type]
         return body
     return b""
@@ -291,7 +342,7 @@ def _body(msg_type: MsgType, payload: bytes) -> Body:
         return command
     if msg_type == MsgType.RESET:
         return int(_RESET.unpack(payload)[0])
-    if msg_type in (MsgType.HELLO, MsgType.WELCOME):
+    if msg_type in (MsgType.HELLO, MsgType.WELCOME, MsgType.BUSY):
         return bytes(payload)
     return None
 
@@ -322,23 +373,62 @@ def _derive(key: bytes | None, host_nonce: bytes, rover_nonce: bytes, role: Dire
     return _Session(sid, k(role), k(other))
 
 
+@dataclass
+class _Pending:
+    """A handshake the rover answered: the session its WELCOME names, the HELLO's nonce, and the
+    fastest clock offset of the HELLO's copies (the first datagram's staleness is judged by it)."""
+
+    session: _Session
+    nonce: bytes
+    welcome: bytes  # the WELCOME's payload
+    offset: float
+
+
+# The reasons a well-formed datagram is refused (LinkEnd.accept), besides ``malformed_<reason>``
+REFUSALS = (
+    "session",
+    "direction",
+    "auth",
+    "duplicate",
+    "out_of_order",
+    "counter_jump",
+    "stale",
+    "future",
+    "replayed",
+    "busy",
+)
+
+
 class LinkEnd:
     """One end of a link (``role``: "host" or "rover"): it makes and checks datagrams of its session.
 
     With ``key`` every datagram is signed and a datagram without a valid MAC is refused. The host
-    opens a session with :meth:`hello` and :meth:`accept` of the rover's WELCOME; the rover answers
-    a HELLO with :meth:`welcome` and takes the new session at the first valid datagram of it,
-    keeping the old one until then (a replayed HELLO opens nothing). ``counts`` holds every
-    outcome of :meth:`accept`; ``counts["received"]`` equals the sum of the others.
+    opens a session with :meth:`hello` and :meth:`accept` of the rover's WELCOME. The rover
+    answers each HELLO in :meth:`accept`, leaving the datagram to send back in :attr:`reply`: the
+    same WELCOME for every copy of one HELLO (its session pending), or BUSY while another
+    session holds the rover (live, not ended by STOP, and heard from within ``idle`` seconds). It
+    takes a pending session at its first valid datagram, keeping the old one until then. A HELLO
+    whose nonce already opened a session this boot is refused (``replayed``) and answered with
+    nothing. ``counts`` holds every outcome of :meth:`accept`; ``counts["received"]`` equals the
+    sum of the others; :attr:`last_refusal` is the reason of the last refused datagram.
 
-    A datagram is refused as ``session`` (not of the session under way, or no session yet),
-    ``direction`` (going the other way: reflected), ``auth`` (a MAC that does not verify, or an
-    unsigned datagram on a keyed link), ``duplicate`` (the counter already accepted),
-    ``out_of_order`` (below it), ``stale`` (more than ``max_age`` seconds later than the fastest of
-    its sender), or ``malformed_<reason>``.
+    A datagram is refused as ``session`` (not of the session under way or a pending one, or no
+    session yet), ``direction`` (going the other way: reflected), ``auth`` (a MAC that does not
+    verify, or an unsigned datagram on a keyed link), ``duplicate`` (the counter already
+    accepted), ``out_of_order`` (below it), ``counter_jump`` (more than :data:`MAX_COUNTER_GAP`
+    above it), ``stale`` (more than ``max_age`` seconds later than the fastest of its sender),
+    ``future`` (stamped more than ``max_age`` ahead of the sender's clock as learned),
+    ``replayed``, ``busy``, or ``malformed_<reason>``.
     """
 
-    def __init__(self, role: str, key: bytes | None = None, max_age: float = 0.5) -> None:
+    def __init__(
+        self,
+        role: str,
+        key: bytes | None = None,
+        max_age: float = 0.5,
+        pacing: Pacing = Pacing.LOCKSTEP,
+        idle: float = SESSION_IDLE,
+    ) -> None:
         if role not in ("host", "rover"):
             raise ValueError(f"role must be 'host' or 'rover', got {role!r}")
         if key is not None and len(key) < MIN_KEY_BYTES:
@@ -346,16 +436,25 @@ class LinkEnd:
         self.role = role
         self.key = key
         self.max_age = max_age
+        self.pacing = Pacing(pacing)  # the rover's own; the host's is the rover's, from its WELCOME
+        self.idle = idle
         self.sending = Direction.HOST_TO_ROVER if role == "host" else Direction.ROVER_TO_HOST
         self.receiving = Direction.ROVER_TO_HOST if role == "host" else Direction.HOST_TO_ROVER
         self.counts: Counter[str] = Counter()
+        self.last_refusal: str | None = None
+        self.reply: bytes | None = None  # the rover's answer to the last datagram, to its sender
         self._handshake_key = (
             None if key is None else hmac.new(key, b"zoe-env handshake", hashlib.sha256).digest()
         )
         self.session: _Session | None = None
-        self._pending: _Session | None = None
+        self.released = False  # the live session ended by STOP (rover)
+        self._secret = secrets.token_bytes(32)  # this boot's: the rover's nonces follow from it
+        self._pending: OrderedDict[int, _Pending] = OrderedDict()
+        self._used: set[bytes] = set()  # host nonces whose sessions went live (rover)
+        self._heard = -math.inf  # when the live session's last datagram was accepted (rover)
         self._hello_nonce: bytes | None = None
         self._counter = 0
+        self._sealed: tuple[MsgType, Body] | None = None
         self._last = -1
         self._offset: float | None = None
 
@@ -371,27 +470,49 @@ class LinkEnd:
 
     def restart(self) -> None:
         """Forget the session under way: the next :meth:`hello` opens a new one (host only)."""
-        self.session, self._hello_nonce = None, None
+        self.session, self._hello_nonce, self._sealed = None, None, None
+
+    def busy(self, now: float) -> bool:
+        """Return True while a live session holds the rover at ``now`` (rover)."""
+        return self.session is not None and not self.released and now - self._heard <= self.idle
 
     def welcome(self, hello: Message, stamp: float) -> bytes:
-        """Return the WELCOME that answers an accepted HELLO (rover only); its session is pending."""
+        """Return the WELCOME that answers an accepted HELLO (rover only): the same for every copy."""
         if self.role != "rover" or hello.type != MsgType.HELLO or not isinstance(hello.body, bytes):
             raise RuntimeError("the rover answers a HELLO")
-        rover_nonce = secrets.token_bytes(NONCE_SIZE)
-        self._pending = _derive(self.key, hello.body, rover_nonce, self.sending)
+        pending = next((p for p in self._pending.values() if p.nonce == hello.body), None)
+        if pending is None:
+            raise RuntimeError("this HELLO has no pending session: it was refused, or its session opened")
         return encode(
-            MsgType.WELCOME,
-            self.sending,
-            self._pending.id,
-            0,
-            stamp,
-            hello.body + rover_nonce,
-            self._handshake_key,
+            MsgType.WELCOME, self.sending, pending.session.id, 0, stamp, pending.welcome, self._handshake_key
         )
 
-    def _switch(self, session: _Session) -> None:
-        self.session, self._pending = session, None
-        self._counter, self._last, self._offset = 0, -1, None
+    def _answer_hello(self, nonce: bytes, offset: float, now: float, stamp: float) -> None:
+        if nonce in self._used:
+            raise ProtocolError("replayed", "this HELLO's session has opened before")
+        if self.busy(now):
+            self.reply = encode(MsgType.BUSY, self.sending, 0, 0, stamp, nonce, self._handshake_key)
+            raise ProtocolError("busy", "another host's session is live")
+        pending = next((p for p in self._pending.values() if p.nonce == nonce), None)
+        if pending is None:
+            rover_nonce = hmac.new(self._secret, nonce, hashlib.sha256).digest()[:NONCE_SIZE]
+            session = _derive(self.key, nonce, rover_nonce, self.sending)
+            body = nonce + rover_nonce + bytes([int(self.pacing)])
+            pending = _Pending(session, nonce, body, offset)
+            self._pending[session.id] = pending
+            while len(self._pending) > MAX_PENDING:
+                self._pending.popitem(last=False)
+        else:
+            pending.offset = min(pending.offset, offset)
+            self._pending.move_to_end(pending.session.id)
+        self.reply = encode(
+            MsgType.WELCOME, self.sending, pending.session.id, 0, stamp, pending.welcome, self._handshake_key
+        )
+
+    def _switch(self, session: _Session, offset: float | None) -> None:
+        self.session = session
+        self._counter, self._last, self._offset, self._sealed = 0, -1, offset, None
+        self.released = False
 
     # -- datagrams -------------------------------------------------------------------
 
@@ -405,6 +526,19 @@ class LinkEnd:
         if self.session is None:
             raise RuntimeError("no session: the host opens one with hello()")
         self._counter += 1
+        self._sealed = (msg_type, body)
+        return encode(
+            msg_type, self.sending, self.session.id, self._counter, stamp, body, self.session.send_key
+        )
+
+    def reseal(self, stamp: float) -> bytes:
+        """Return the last sealed message again, same counter, stamped ``stamp``: a retransmission.
+
+        The receiver acts on at most one datagram per counter (a second is a ``duplicate``).
+        """
+        if self.session is None or self._sealed is None:
+            raise RuntimeError("nothing sealed in this session to send again")
+        msg_type, body = self._sealed
         return encode(
             msg_type, self.sending, self.session.id, self._counter, stamp, body, self.session.send_key
         )
@@ -412,14 +546,17 @@ class LinkEnd:
     def accept(self, data: bytes, now: float) -> Message | None:
         """Return the message if ``data`` (received at local time ``now``) passes, else None (counted)."""
         self.counts["received"] += 1
+        self.reply = None
         try:
             message = self._check(data, now)
         except ProtocolError as err:
             reason = err.reason
-            known = ("session", "direction", "auth", "duplicate", "out_of_order", "stale")
-            self.counts[reason if reason in known else f"malformed_{reason}"] += 1
+            reason = reason if reason in REFUSALS else f"malformed_{reason}"
+            self.counts[reason] += 1
+            self.last_refusal = reason
             return None
         self.counts["accepted"] += 1
+        self.last_refusal = None
         return message
 
     def _check(self, data: bytes, now: float) -> Message:
@@ -431,37 +568,61 @@ class LinkEnd:
         if self.key is None and flags & FLAG_SIGNED:
             raise ProtocolError("signed", "this link has no key")
         body = _body(msg_type, payload)
-        if msg_type == MsgType.HELLO:  # the rover's side: anyone with the key may open a session
+        if msg_type == MsgType.HELLO:  # the rover's side: anyone with the key may ask for a session
             self._verify(self._handshake_key, signed, mac)
+            assert isinstance(body, bytes)
+            self._answer_hello(body, now - stamp, now, stamp)
             return Message(msg_type, sid, counter, stamp, body)
-        if msg_type == MsgType.WELCOME:  # the host's side: the answer to its own HELLO
+        if msg_type in (MsgType.WELCOME, MsgType.BUSY):  # the host's side: answers to its own HELLO
             self._verify(self._handshake_key, signed, mac)
             assert isinstance(body, bytes)
             if self._hello_nonce is None or body[:NONCE_SIZE] != self._hello_nonce:
-                raise ProtocolError("session", "a WELCOME to another HELLO")
-            session = _derive(self.key, body[:NONCE_SIZE], body[NONCE_SIZE:], self.sending)
+                raise ProtocolError("session", f"a {msg_type.name} to another HELLO")
+            if msg_type == MsgType.BUSY:
+                return Message(msg_type, sid, counter, stamp, body)
+            try:
+                pacing = Pacing(body[2 * NONCE_SIZE])
+            except ValueError:
+                raise ProtocolError("pacing", f"pacing {body[2 * NONCE_SIZE]}") from None
+            session = _derive(self.key, body[:NONCE_SIZE], body[NONCE_SIZE : 2 * NONCE_SIZE], self.sending)
             if session.id != sid:
                 raise ProtocolError("session", "the WELCOME's session id does not follow from its nonces")
-            self._switch(session)
+            self._switch(session, now - stamp)
+            self.pacing = pacing
             self._hello_nonce = None
             return Message(msg_type, sid, counter, stamp, body)
-        candidates = [s for s in (self.session, self._pending) if s is not None and s.id == sid]
-        if not candidates:
+        pending = self._pending.get(sid)
+        if self.session is not None and self.session.id == sid:
+            session, last, base = self.session, self._last, self._offset
+        elif pending is not None:
+            session, last, base = pending.session, -1, pending.offset
+        else:
             raise ProtocolError("session")
-        session = candidates[0]
         self._verify(session.recv_key, signed, mac)
-        if session is self._pending:  # the first valid datagram of the new session: take it
-            self._switch(session)
-        if counter == self._last:
+        if counter == last:
             raise ProtocolError("duplicate")
-        if counter < self._last:
+        if counter < last:
             raise ProtocolError("out_of_order")
+        if counter > max(last, 0) + MAX_COUNTER_GAP:
+            raise ProtocolError("counter_jump", f"{counter} after {last}")
         offset = now - stamp
+        if base is not None and offset < base - self.max_age:
+            raise ProtocolError("future", f"{base - offset:.3f} s ahead of the sender's clock")
+        if base is not None and offset - base > self.max_age:
+            raise ProtocolError("stale")
+        if session is not self.session:  # the first valid datagram of a pending session: take it
+            if self.busy(now):
+                raise ProtocolError("busy", "another host's session is live")
+            assert pending is not None
+            del self._pending[sid]
+            self._used.add(pending.nonce)
+            self._switch(session, base)
+        self._last = counter
         if self._offset is None or offset < self._offset:
             self._offset = offset
-        elif offset - self._offset > self.max_age:
-            raise ProtocolError("stale")
-        self._last = counter
+        if self.role == "rover":
+            self._heard = now
+            self.released = msg_type == MsgType.STOP
         return Message(msg_type, sid, counter, stamp, body)
 
     def _verify(self, key: bytes | None, signed: bytes, mac: bytes) -> None:
