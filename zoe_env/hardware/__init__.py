@@ -1,4 +1,4 @@
-"""The hardware link: wire protocol v2, safety, the rover-side emulator and ``ZoeHardwareEnv``.
+"""The hardware link: wire protocol v3, safety, the rover-side emulator and ``ZoeHardwareEnv``.
 
 ``ZoeHardwareEnv`` drives a real (or emulated) Zoë with the simulator's observation and action;
 ``load_key`` reads the shared key file both ends use (``docs/deploying.md``).
