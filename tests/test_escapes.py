@@ -380,14 +380,15 @@ def test_a_slow_policy_is_stopped_by_the_episodes_time_budget(tmp_path):
 
 
 def test_an_entrys_time_budget_spans_its_episodes(tmp_path):
-    spec = _policy(tmp_path, "budget", "time.sleep(0.2)")
+    spec = _policy(tmp_path, "budget", "time.sleep(0.1)")
     proc = PolicyProcess(spec, "feedforward", files=(spec,), budget=0.5)
+    proc.start()  # loaded outside act(): only the calls below count, whatever the machine's load
     steps = 0
     with pytest.raises(PolicyFailure, match=r"time budget of 0\.5 s is spent"):
         for k in range(20):
             proc.act(np.zeros(N_FF), k == 0)
             steps += 1
-    assert 2 <= steps <= 3
+    assert 2 <= steps <= 5 and proc.spent > 0.5  # five 0.1 s calls at most: the budget spans them
     started = time.perf_counter()
     with pytest.raises(PolicyFailure, match="time budget"):  # a new episode: refused at once
         proc.act(np.zeros(N_FF), True)

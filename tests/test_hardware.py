@@ -4,6 +4,7 @@ The protocol and the safety limits alone are ``test_protocol.py``."""
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import signal
@@ -21,7 +22,7 @@ from zoe_env.env import ZoeEnv
 from zoe_env.hardware import ZoeHardwareEnv, load_key
 from zoe_env.hardware.emulator import Faults, RoverEmulator
 from zoe_env.hardware.env import LinkLost, parse_address
-from zoe_env.hardware.protocol import SESSION_IDLE, Command, LinkEnd, MsgType, State
+from zoe_env.hardware.protocol import HEADER, SESSION_IDLE, Command, LinkEnd, MsgType, State
 from zoe_env.hardware.proxy import LinkProxy
 
 KEY = bytes.fromhex("7a6f652d746573742d6b65792d303132333435363738396162636465660a0b0c")
@@ -444,6 +445,7 @@ def test_a_second_host_is_refused_busy_while_one_drives_and_gets_the_rover_after
         second.link.connect_timeout = 5.0
         second.reset(seed=1)
         assert time.monotonic() - waited >= SESSION_IDLE - 0.2
+        assert second.link.rtt is not None and second.link.rtt < 0.5  # not the wait for the rover
         second.step(np.full(4, 0.4, dtype=np.float32))
         second.close()
         with pytest.raises(LinkLost):  # the first host's session is over
@@ -451,6 +453,108 @@ def test_a_second_host_is_refused_busy_while_one_drives_and_gets_the_rover_after
         first.close()
     finally:
         emu.shutdown()
+
+
+def test_a_rover_whose_clock_is_an_hour_off_is_driven_over_udp(monkeypatch):
+    """Another machine's monotonic clock: the emulator's is shifted by an hour each way."""
+    import types
+
+    import zoe_env.hardware.emulator as emulator_module
+
+    for skew in (3600.0, -3600.0):
+        shifted = types.SimpleNamespace(monotonic=lambda skew=skew: time.monotonic() + skew)
+        monkeypatch.setattr(emulator_module, "time", shifted)
+        for lockstep in (True, False):
+            emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY, lockstep=lockstep)
+            _serve(emu, 60)
+            try:
+                env = ZoeHardwareEnv(_address(emu), key=KEY, command={"speed": 0.5})
+                env.reset(seed=0)
+                for _ in range(10):
+                    _, _, _, truncated, info = env.step(GO.wheel_rates)
+                    assert not truncated, (skew, lockstep, info["link"])
+                env.close()
+                assert info["link"]["received"] == info["link"]["accepted"]
+            finally:
+                emu.shutdown()
+
+
+def test_a_reply_the_socket_cannot_send_ends_nothing():
+    """A HELLO spoofed from port 0 (or an address the kernel refuses): the rover counts the reply
+    it could not send and serves on; the host driving it notices nothing."""
+    emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY)
+    thread = _serve(emu, 60)
+    try:
+        env = ZoeHardwareEnv(_address(emu), key=KEY, command={"speed": 0.5})
+        env.reset(seed=0)
+        emu.handle(LinkEnd("host", KEY).hello(time.monotonic()), ("127.0.0.1", 0), emu.sim_time)
+        emu._transmit(b"x", ("255.255.255.255", 9))  # EACCES: a broadcast without SO_BROADCAST
+        assert emu.send_errors == 2 and thread.is_alive()
+        for _ in range(5):
+            _, _, _, truncated, _ = env.step(GO.wheel_rates)
+            assert not truncated
+        env.close()
+    finally:
+        emu.shutdown()
+
+
+def test_a_host_opens_a_new_session_after_the_rover_restarts():
+    emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY)
+    port = emu.address[1]
+    _serve(emu, 60)
+    env = ZoeHardwareEnv(f"udp://127.0.0.1:{port}", key=KEY, command={"speed": 0.5})
+    try:
+        env.reset(seed=0)
+        env.step(GO.wheel_rates)
+        emu.shutdown()  # the rover reboots: a new boot secret, no session
+        time.sleep(0.3)
+        emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY, port=port)
+        _serve(emu, 60)
+        _, _, _, truncated, info = env.step(GO.wheel_rates)
+        assert truncated and info["failure"] == "link_lost"
+        env.reset(seed=1)  # a new handshake, not a RESET into the dead session
+        _, _, _, truncated, _ = env.step(GO.wheel_rates)
+        assert not truncated and emu.episodes == 1
+    finally:
+        env.close()
+        emu.shutdown()
+
+
+def test_an_unknown_rover_name_is_a_connection_error():
+    env = ZoeHardwareEnv("udp://no-such-rover.invalid:47800")
+    with pytest.raises(ConnectionError, match=r"cannot resolve the rover's address 'no-such-rover\.invalid'"):
+        env.reset(seed=0)
+    env.close()
+
+
+def test_injected_reordering_delivers_each_datagram_to_its_own_host():
+    import socket
+
+    emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY, faults=Faults(reorder=1.0))
+    socks = []
+    try:
+        for _ in range(2):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind(("127.0.0.1", 0))
+            sock.settimeout(0.2)
+            socks.append(sock)
+        hellos = [LinkEnd("host", KEY).hello(time.monotonic()) for _ in socks]
+        for _ in range(2):  # every other datagram is held back and sent after the next one
+            for hello, sock in zip(hellos, socks, strict=True):
+                emu.handle(hello, sock.getsockname(), 0.0)
+        for hello, sock in zip(hellos, socks, strict=True):
+            got = []
+            with contextlib.suppress(TimeoutError):
+                while True:
+                    got.append(sock.recv(2048))
+            nonce = hello[HEADER.size : HEADER.size + 16]
+            assert got and all(
+                g[3] == MsgType.WELCOME and g[HEADER.size : HEADER.size + 16] == nonce for g in got
+            )
+    finally:
+        for sock in socks:
+            sock.close()
+        emu.close()
 
 
 class _Rig:
@@ -465,10 +569,12 @@ class _Rig:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.addr = self.sock.getsockname()
+        self.elsewhere = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # another host's address
+        self.elsewhere.bind(("127.0.0.1", 0))
         self.host = LinkEnd("host", KEY)
 
-    def send(self, data: bytes) -> None:
-        self.emu.handle(data, self.addr, self.emu.sim_time)
+    def send(self, data: bytes, source: tuple[str, int] | None = None) -> None:
+        self.emu.handle(data, source or self.addr, self.emu.sim_time)
 
     def replies(self) -> list:
         out = []
@@ -491,6 +597,7 @@ class _Rig:
 
     def close(self) -> None:
         self.sock.close()
+        self.elsewhere.close()
         self.emu.close()
 
 
@@ -620,7 +727,8 @@ def test_every_message_in_every_state_is_applied_or_refused_and_the_rover_runs_o
                 _to_state(rig, state)
                 rig.replies()
                 gate, refused = dict(rig.emu.gate.counts), dict(rig.emu.refused)
-                rig.send(make(rig))  # never raises
+                source = rig.elsewhere.getsockname() if name.startswith("hello_") else None
+                rig.send(make(rig), source)  # never raises
                 counts = rig.emu.gate.counts
                 assert counts["received"] == gate.get("received", 0) + 1
                 assert counts["received"] == sum(v for k, v in counts.items() if k != "received")
@@ -789,6 +897,31 @@ def test_a_simulated_run_logs_pose_truth_path_and_terrain_and_replay_reads_it(tm
     # stamped with simulated time, one control period a step, and the log says so
     times = [m["time_ns"] for m in messages["/zoe/step"]]
     assert times[0] < 10**9 and {b - a for a, b in itertools.pairwise(times)} == {50_000_000}
+    assert _clock(log) == "simulated"
+
+
+def test_a_signal_as_the_log_opens_still_leaves_a_complete_log(tmp_path):
+    """SIGTERM the moment the emulator creates its log, before it serves."""
+    from zoe_env.foxglove_view import read_log
+
+    log = tmp_path / "early.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "zoe_env.cli", "emulate", "--port", "0", "--log", str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not log.exists() and time.monotonic() < deadline:
+            time.sleep(0.001)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped by SIGTERM" in out
+    read_log(log)  # a complete file: it has its summary and footer
     assert _clock(log) == "simulated"
 
 

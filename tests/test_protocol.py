@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from zoe_env import interface
 from zoe_env.hardware.protocol import (
+    HANDSHAKE_EPOCH,
     HEADER,
     MAX_COUNTER_GAP,
     Command,
@@ -322,11 +323,15 @@ def test_a_second_host_is_refused_as_busy_until_the_first_stops_or_falls_silent(
     assert rover.accept(second.hello(t), t) is not None and rover.reply is not None
     assert second.accept(rover.reply, t) is not None
     assert rover.accept(first.seal(MsgType.COMMAND, t, GO), t) is not None  # the first speaks again
-    # so the second's first datagram is refused: the first holds the rover again
+    # so the second's first datagram is refused, and its handshake spent: the first holds the rover
     assert rover.accept(second.seal(MsgType.RESET, t, 1), t + 0.01) is None
     assert rover.counts["busy"] == 2 and rover.session.id == first.session.id
     assert rover.accept(first.seal(MsgType.STOP, t + 0.1), t + 0.1) is not None  # the first ends
-    assert rover.accept(second.reseal(t + 0.2), t + 0.2) is not None  # the second's RESET, again
+    assert rover.accept(second.reseal(t + 0.2), t + 0.2) is None  # the spent handshake opens nothing
+    second.restart()  # a new handshake does
+    assert rover.accept(second.hello(t + 0.3), t + 0.3) is not None
+    assert second.accept(rover.reply, t + 0.3) is not None
+    assert rover.accept(second.seal(MsgType.RESET, t + 0.4, 1), t + 0.4) is not None
     assert rover.session.id == second.session.id
     assert rover.accept(first.seal(MsgType.COMMAND, t + 0.3, GO), t + 0.3) is None  # the first is out
     assert rover.last_refusal == "session"
@@ -363,13 +368,95 @@ def test_extreme_counters_and_stamps_are_refused_without_ending_the_session():
     assert (c["counter_jump"], c["future"], c["stale"]) == (3, 2, 1)
 
 
+def test_a_rover_on_another_clock_is_driven_all_the_same():
+    """Two machines' monotonic clocks differ by anything: the rover stamps its answers with its own
+    clock, and each end learns the other's offset from the handshake."""
+    for skew in (3600.0, -3600.0, 1e6):
+        host, rover = LinkEnd("host", KEY), LinkEnd("rover", KEY)
+        t = 100.0
+        assert rover.accept(host.hello(t), t + skew + 0.01) is not None
+        assert host.accept(rover.reply, t + 0.02) is not None
+        for _ in range(20):
+            t += 0.05
+            assert rover.accept(host.seal(MsgType.COMMAND, t, GO), t + skew + 0.01) is not None, skew
+            assert host.accept(rover.seal(MsgType.STATE, t + skew + 0.02, STATE), t + 0.03) is not None, skew
+        assert host.rejected() == rover.rejected() == 0
+
+
+def test_hellos_replayed_from_one_address_never_push_out_another_addresss_handshake():
+    """After a restart every HELLO recorded before is valid again: a flood of 1,000 of them from
+    one address replaces only that address's own pending handshake."""
+    recorded = [LinkEnd("host", KEY).hello(0.0) for _ in range(1000)]
+    host, rover = LinkEnd("host", KEY), LinkEnd("rover", KEY)
+    assert rover.accept(host.hello(1.0), 1.0, ("10.0.0.2", 5000)) is not None
+    assert host.accept(rover.reply, 1.0) is not None
+    for data in recorded:
+        assert rover.accept(data, 1.1, ("10.0.0.66", 6666)) is not None  # answered, pending
+    assert len(rover._pending) == 2
+    assert rover.accept(host.seal(MsgType.RESET, 1.2, 0), 1.2, ("10.0.0.2", 5000)) is not None
+    assert rover.session.id == host.session.id
+
+
+def test_a_handshake_refused_busy_or_recorded_long_ago_opens_nothing_when_replayed():
+    first, rover = _pair(KEY)
+    assert rover.accept(first.seal(MsgType.STOP, 1.0), 1.0) is not None  # free
+    late = LinkEnd("host", KEY, max_age=1e9)
+    hello = late.hello(1.1)
+    assert rover.accept(hello, 1.1) is not None and late.accept(rover.reply, 1.1) is not None
+    assert rover.accept(first.seal(MsgType.RESET, 1.2, 0), 1.2) is not None  # the first is back
+    reset = late.seal(MsgType.RESET, 1.3, 0)
+    assert rover.accept(reset, 1.3) is None and rover.last_refusal == "busy"  # the race is lost
+    busy = late.accept(rover.reply, 1.3)  # and the loser is told
+    assert busy is not None and busy.type == MsgType.BUSY
+    assert rover.accept(first.seal(MsgType.STOP, 1.4), 1.4) is not None  # free again
+    assert rover.accept(hello, 1.5) is None and rover.last_refusal == "replayed"  # spent
+    assert rover.accept(reset, 1.5) is None and rover.last_refusal == "session"
+    # a handshake whose first datagram never reached the rover, replayed two epochs later
+    gone = LinkEnd("host", KEY, max_age=1e9)
+    hello = gone.hello(2.0)
+    assert rover.accept(hello, 2.0) is not None and gone.accept(rover.reply, 2.0) is not None
+    captured = gone.seal(MsgType.RESET, 2.1, 0)  # recorded on the way, lost before the rover
+    later = 2.0 + 2 * HANDSHAKE_EPOCH + 1.0
+    assert rover.accept(hello, later) is not None  # a new pending session, of another id
+    assert rover.accept(captured, later) is None and rover.last_refusal == "session"
+    assert rover.session.id == first.session.id
+
+
+def test_a_key_holder_cannot_ratchet_the_learned_clock_ahead():
+    """Stamps a little ahead, twice: the first is within max_age of where the session started,
+    the second is not, however the estimate moved."""
+    host, rover = _pair_at(KEY, 10.0)
+    sid, key = host.session.id, host.session.send_key
+    ahead = encode(MsgType.HOLD, Direction.HOST_TO_ROVER, sid, 2, 10.1 + 0.49, None, key)
+    assert rover.accept(ahead, 10.1) is not None
+    further = encode(MsgType.HOLD, Direction.HOST_TO_ROVER, sid, 3, 10.1 + 0.98, None, key)
+    assert rover.accept(further, 10.1) is None and rover.last_refusal == "future"
+    # and a HELLO copy claiming a fast path does not move the handshake's clock either
+    other, rover2 = LinkEnd("host", KEY), LinkEnd("rover", KEY)
+    hello = other.hello(20.0)
+    assert rover2.accept(hello, 20.0) is not None
+    forged = encode(
+        MsgType.HELLO, Direction.HOST_TO_ROVER, 0, 0, 1e9, hello[HEADER.size : HEADER.size + 16], hmac_of(KEY)
+    )
+    assert rover2.accept(forged, 20.0) is not None  # a copy stamped far ahead: answered, not believed
+    assert other.accept(rover2.reply, 20.0) is not None
+    assert rover2.accept(other.seal(MsgType.RESET, 20.1, 0), 20.1) is not None
+
+
+def _pair_at(key: bytes | None, t: float) -> tuple[LinkEnd, LinkEnd]:
+    host, rover = LinkEnd("host", key), LinkEnd("rover", key)
+    _open(host, rover, t)
+    assert rover.accept(host.seal(MsgType.RESET, t, 0), t) is not None
+    return host, rover
+
+
 # -- keys ------------------------------------------------------------------------------
 
 
 def test_one_key_loader_takes_hex_or_base64_text_with_whitespace_and_refuses_the_rest(tmp_path):
     import base64
 
-    raw = bytes(range(32))
+    raw = KEY
     (tmp_path / "hex").write_text(raw.hex() + "\n")
     (tmp_path / "b64").write_text("  " + base64.b64encode(raw).decode() + "\r\n")
     assert load_key(tmp_path / "hex") == raw == load_key(tmp_path / "b64")
@@ -404,7 +491,8 @@ def test_keys_people_have_are_read_and_passphrases_and_patterns_refused(tmp_path
     (tmp_path / "b64").write_text(wrapped[:40] + "\n" + wrapped[40:] + "\n")  # `base64 -w 40`
     (tmp_path / "upper").write_text(hexed.upper())
     (tmp_path / "spaced").write_text(" ".join(hexed[i : i + 4] for i in range(0, len(hexed), 4)))
-    for name in ("xxd", "b64", "upper", "spaced"):
+    (tmp_path / "bom").write_bytes(b"\xef\xbb\xbf" + hexed.encode() + b"\r\n")  # Notepad's UTF-8
+    for name in ("xxd", "b64", "upper", "spaced", "bom"):
         assert load_key(tmp_path / name) == raw, name
     refused = {
         "passphrase": ("correcthorsebatterystaplezoerover\n", "passphrase"),
@@ -413,6 +501,12 @@ def test_keys_people_have_are_read_and_passphrases_and_patterns_refused(tmp_path
         "pattern": ("deadbeef" * 8 + "\n", "not random"),
         "b64zero": (base64.b64encode(bytes(32)).decode(), "not random"),
         "unpadded": (base64.b64encode(raw[:32]).decode().rstrip("="), "neither hex nor canonical base64"),
+        "digits": ("correcthorsebatterystaple2024zoe\n", "passphrase"),  # canonical base64 of 24 bytes
+        "repeated": ("Password1234Password1234\n", "pattern"),
+        "repeated_hex": ("0123456789abcdef" * 4 + "\n", "pattern"),
+        "counting": (bytes(range(32)).hex() + "\n", "pattern"),
+        "counting_by_17": ("00112233445566778899aabbccddeeff\n", "pattern"),
+        "block_twice": (secrets.token_bytes(16).hex() * 2 + "\n", "pattern"),
     }
     for name, (text, reason) in refused.items():
         (tmp_path / name).write_text(text)

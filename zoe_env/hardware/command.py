@@ -97,50 +97,56 @@ def emulate_main(args: argparse.Namespace) -> int:
         raise SystemExit(f"zoe emulate: {err}") from None
     faults = Faults(args.delay_ms, args.loss, args.duplicate, args.reorder, args.corrupt)
     env_id, kwargs = _emulated_scenario(args)
-    view, hook = None, None
-    emulator: list[RoverEmulator] = []  # the clock of a lockstep log reads the emulator's time
-    if args.log or args.foxglove is not None:
-        from zoe_env.foxglove_view import RoverView, emulator_publisher
-
-        clock = None if args.realtime else (lambda: round(emulator[0].sim_time * 1e9) if emulator else 0)
-        view = RoverView(args.log, args.foxglove, name="zoe_env emulator", clock=clock)
-        hook = emulator_publisher(view)
-    try:
-        emu = RoverEmulator(
-            kwargs,
-            env_id,
-            args.host,
-            args.port,
-            key,
-            not args.realtime,
-            faults,
-            watchdog_timeout=args.watchdog,
-            on_step=hook,
-        )
-    except (ValueError, TypeError) as err:
-        if view is not None:
-            view.close()
-        raise SystemExit(f"zoe emulate: {err}") from None
-    emulator.append(emu)
-    mode = "realtime" if args.realtime else "lockstep"
-    auth = "HMAC-SHA256" if key is not None else "unauthenticated"
-    print(f"zoe emulate: {env_id} on udp://{emu.address[0]}:{emu.address[1]} ({mode}, {auth})", flush=True)
-    if view is not None and view.port is not None:
-        print(f"zoe emulate: live Foxglove view on ws://127.0.0.1:{view.port}", flush=True)
+    emulator: list[RoverEmulator] = []
     stopped_by: list[str] = []
 
     def on_signal(signum: int, frame: Any) -> None:  # SIGTERM (timeout, systemd, docker stop) or SIGINT
+        # no exception from here: one raised inside the log's constructor would lose the file
         stopped_by.append(signal.Signals(signum).name)
-        emu.stop_serving()
+        if emulator:
+            emulator[0].stop_serving()  # serve() returns within its socket timeout, or at once
 
+    # the handlers come before the log opens and go after it closes: no signal leaves half a file
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    view = None
     try:
+        hook = None
+        if args.log or args.foxglove is not None:
+            from zoe_env.foxglove_view import RoverView, emulator_publisher
+
+            # a lockstep log is stamped with the emulator's simulated time
+            clock = None if args.realtime else (lambda: round(emulator[0].sim_time * 1e9) if emulator else 0)
+            view = RoverView(args.log, args.foxglove, name="zoe_env emulator", clock=clock)
+            hook = emulator_publisher(view)
+        try:
+            emu = RoverEmulator(
+                kwargs,
+                env_id,
+                args.host,
+                args.port,
+                key,
+                not args.realtime,
+                faults,
+                watchdog_timeout=args.watchdog,
+                on_step=hook,
+            )
+        except (ValueError, TypeError) as err:
+            raise SystemExit(f"zoe emulate: {err}") from None
+        emulator.append(emu)
+        if stopped_by:
+            emu.stop_serving()  # stopped while starting
+        mode = "realtime" if args.realtime else "lockstep"
+        auth = "HMAC-SHA256" if key is not None else "unauthenticated"
+        where = f"udp://{emu.address[0]}:{emu.address[1]}"
+        print(f"zoe emulate: {env_id} on {where} ({mode}, {auth})", flush=True)
+        if view is not None and view.port is not None:
+            print(f"zoe emulate: live Foxglove view on ws://127.0.0.1:{view.port}", flush=True)
         emu.serve(args.duration)
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         if view is not None:
             view.close()  # a complete MCAP file, however serving ended
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     if stopped_by:
         print(f"zoe emulate: stopped by {stopped_by[0]}")
     print(

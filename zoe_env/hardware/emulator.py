@@ -93,7 +93,8 @@ class RoverEmulator:
         self._peer: tuple[str, int] | None = None
         self._ack = 0
         self._pending: collections.deque[tuple[float, Command]] = collections.deque()
-        self._held: bytes | None = None  # a datagram held back to reorder
+        self._held: tuple[bytes, tuple[str, int]] | None = None  # a datagram held back to reorder
+        self.send_errors = 0  # datagrams the socket would not send (an address it cannot reach)
         self._command = (0.0, 0.0, 0.0, 0.0)
         self.applied: list[tuple[float, float, float, float]] = []  # every wheel command applied
         self._reading: Any = None
@@ -101,6 +102,7 @@ class RoverEmulator:
         self._seed = 0
         self.episodes = 0
         self._running = False
+        self._stop_requested = False
         self._on_step = on_step  # called with the backend after every simulated period (live views)
 
     # -- the link ----------------------------------------------------------------
@@ -120,16 +122,28 @@ class RoverEmulator:
             i = self._rng.randrange(len(data))
             data = data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1 :]
         copies = 2 if self._rng.random() < f.duplicate else 1
-        if self._held is None and self._rng.random() < f.reorder:
-            self._held = data  # sent after the next one
-            return
         peer = to if to is not None else self._peer
         assert peer is not None
+        if self._held is None and self._rng.random() < f.reorder:
+            self._held = (data, peer)  # sent after the next one
+            return
         for _ in range(copies):
-            self.sock.sendto(data, peer)
+            self._sendto(data, peer)
         if self._held is not None:
-            self.sock.sendto(self._held, peer)
+            self._sendto(*self._held)
             self._held = None
+
+    def _sendto(self, data: bytes, peer: tuple[str, int]) -> None:
+        """Send one datagram; an address the socket refuses (port 0, unreachable) is counted, not fatal."""
+        if peer[1] == 0:
+            self.send_errors += 1
+            return
+        try:
+            self.sock.sendto(data, peer)
+        except OSError:
+            if self.sock.fileno() == -1:
+                raise  # closed: serve() ends
+            self.send_errors += 1
 
     # -- the rover -----------------------------------------------------------------
 
@@ -183,7 +197,7 @@ class RoverEmulator:
         if self._rng.random() < self.faults.loss:
             return None  # lost on the way in
         # staleness and idle sessions are judged on the wall clock (the sender stamps wall-clock times)
-        msg = self.gate.accept(data, time.monotonic())
+        msg = self.gate.accept(data, time.monotonic(), addr)
         if self.gate.reply is not None:  # a WELCOME or BUSY, to the HELLO's sender
             self._transmit(self.gate.reply, addr)
         if msg is None:
@@ -233,7 +247,7 @@ class RoverEmulator:
         start = time.monotonic()
         next_tick = start
         self.sock.settimeout(0.2 if self.lockstep else 0.002)
-        self._running = True
+        self._running = not self._stop_requested
         try:
             while self._running and time.monotonic() - start < duration:
                 try:
@@ -242,8 +256,10 @@ class RoverEmulator:
                     self.handle(data, addr, now)
                 except TimeoutError:
                     pass
-                except OSError:  # the socket was closed: the rover went silent
-                    break
+                except OSError:
+                    if self.sock.fileno() == -1 or not self._running:
+                        break  # the socket was closed: the rover went silent
+                    self.send_errors += 1  # an error the kernel reported on this socket
                 if (
                     self._running
                     and not self.lockstep
@@ -265,7 +281,9 @@ class RoverEmulator:
             self.close()
 
     def stop_serving(self) -> None:
-        """Make :meth:`serve` return within one socket timeout (safe in a signal handler)."""
+        """Make :meth:`serve` return within one socket timeout, or at once if it has not started
+        (safe in a signal handler)."""
+        self._stop_requested = True
         self._running = False
 
     def shutdown(self) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import ipaddress
 import signal
 import socket
 import time
@@ -31,6 +32,8 @@ _ZERO = (0.0, 0.0, 0.0, 0.0)
 # Seconds the host waits for a session and for an episode's first state. Assumed: covers a rover
 # freed by another host's silence (SESSION_IDLE) plus a few retransmissions at 500 ms round trips.
 CONNECT_TIMEOUT = 5.0
+# The most datagrams one realtime step reads to find the newest state (a flood cannot hold it).
+MAX_DRAIN = 256
 
 
 class LinkLost(BackendFault):
@@ -69,12 +72,12 @@ class LinkBackend:
         connect_timeout: float = CONNECT_TIMEOUT,
     ) -> None:
         self.remote = parse_address(address)
+        self._target: Any = None  # the resolved (family, sockaddr) of the rover, at connect()
         self.key = key
         self.dt = float(dt)
         self.link_timeout = float(link_timeout)
         self.connect_timeout = float(connect_timeout)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1" if self.remote[0] in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
+        self.sock: socket.socket | None = None  # opened at connect(), of the rover's address family
         self.gate = LinkEnd("host", key)
         self.limiter = CommandLimiter()
         self.sent_commands: list[tuple[tuple[float, float, float, float], bool]] = []
@@ -86,15 +89,36 @@ class LinkBackend:
         self._closed = False
         self._trips_seen = 0
         self._tripped = False
+        self._lost = False  # the last episode lost the link: the next reset opens a new session
         self.busy = False  # the rover answered BUSY to this host's last HELLO
         self.view = view  # a zoe_env.foxglove_view.RoverView, or None
 
     # -- the link ---------------------------------------------------------------
 
+    def _open_socket(self) -> socket.socket:
+        """Resolve the rover's address (again: a name may move) and open a socket of its family."""
+        try:
+            infos = socket.getaddrinfo(self.remote[0], self.remote[1], type=socket.SOCK_DGRAM)
+        except OSError as err:
+            raise ConnectionError(f"cannot resolve the rover's address {self.remote[0]!r}: {err}") from None
+        infos.sort(key=lambda info: info[0] != socket.AF_INET)  # IPv4 first, as the emulator binds
+        family, _, _, _, sockaddr = infos[0]
+        if self.sock is not None:
+            self.sock.close()
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        loopback = ipaddress.ip_address(str(sockaddr[0]).split("%")[0]).is_loopback
+        sock.bind(("::1" if family == socket.AF_INET6 else "127.0.0.1", 0) if loopback else ("", 0))
+        self.sock, self._target = sock, sockaddr
+        return sock
+
     def _emit(self, data: bytes) -> None:
         if self._send_hook is not None:
             self._send_hook(data)
-        self.sock.sendto(data, self.remote)
+        assert self.sock is not None
+        try:
+            self.sock.sendto(data, self._target)
+        except OSError as err:  # the network went away (ENETUNREACH, EHOSTUNREACH, ...)
+            raise LinkLost(f"cannot send to the rover at {self.remote}: {err}") from None
 
     def _send(self, msg_type: MsgType, body: Any = None) -> int:
         """Send one datagram; return its counter (0 for a HELLO)."""
@@ -118,8 +142,11 @@ class LinkBackend:
         return self._send(MsgType.COMMAND, Command(rates, arm))
 
     def _retry_interval(self) -> float:
-        """Seconds before a datagram without an answer is sent again: a period, or 1.2 round trips."""
-        return max(self.dt, 1.2 * self.rtt) if self.rtt is not None else self.dt
+        """Seconds before a datagram without an answer is sent again: 1.2 measured round trips,
+        at least a period, at most half ``link_timeout`` (so a step retries before it gives up)."""
+        if self.rtt is None:
+            return self.dt
+        return max(self.dt, min(1.2 * self.rtt, 0.5 * self.link_timeout))
 
     def _wait(
         self,
@@ -134,17 +161,18 @@ class LinkBackend:
         a state sent before the rover acted on it is stale. A WELCOME wait notes BUSY answers in
         :attr:`busy` and goes on. Returns None when ``timeout`` (default ``link_timeout``) passes.
         """
-        start = time.monotonic()
+        start = last_sent = time.monotonic()
         deadline = start + (self.link_timeout if timeout is None else timeout)
         next_resend = start + self._retry_interval()
         resent = False
+        assert self.sock is not None
         while True:
             now = time.monotonic()
             if now >= deadline:
                 return None
             if resend is not None and now >= next_resend:
                 resend()
-                resent = True
+                resent, last_sent = True, now
                 next_resend = now + self._retry_interval()
             self.sock.settimeout(max(1e-3, min(deadline, next_resend) - now))
             try:
@@ -152,7 +180,7 @@ class LinkBackend:
             except TimeoutError:
                 continue
             msg = self.gate.accept(data, time.monotonic())
-            if msg is not None and msg.type == MsgType.BUSY and want == MsgType.WELCOME:
+            if msg is not None and msg.type == MsgType.BUSY:  # to our HELLO, or to our first datagram
                 self.busy = True
                 continue
             if msg is None or msg.type != want:
@@ -160,13 +188,13 @@ class LinkBackend:
             if isinstance(msg.body, State) and msg.body.ack < after:
                 continue
             if want == MsgType.WELCOME or after > 0:  # an answer to this very datagram
-                # Karn's rule: only an answer to a datagram sent once times the link (the first
-                # estimate may come from one sent again: too long, so retransmissions only slow)
-                sample = time.monotonic() - start
-                if self.rtt is None:
-                    self.rtt = sample
-                elif not resent:
-                    self.rtt = 0.875 * self.rtt + 0.125 * sample
+                # Karn's rule: only an answer to a datagram sent once times the link; a first
+                # estimate may come from the last copy sent (short: it only retransmits sooner)
+                if not resent:
+                    sample = time.monotonic() - start
+                    self.rtt = sample if self.rtt is None else 0.875 * self.rtt + 0.125 * sample
+                elif self.rtt is None:
+                    self.rtt = time.monotonic() - last_sent
             if want == MsgType.WELCOME:
                 return msg.body
             assert isinstance(msg.body, State)
@@ -183,11 +211,15 @@ class LinkBackend:
         return state
 
     def _newest_state(self) -> State | None:
-        """Return the newest state already received (a realtime rover streams them), or None."""
+        """Return the newest state already received (a realtime rover streams them), or None.
+
+        Reads at most :data:`MAX_DRAIN` datagrams, so a flood cannot hold the step.
+        """
         newest = None
+        assert self.sock is not None
         self.sock.setblocking(False)
         try:
-            while True:
+            for _ in range(MAX_DRAIN):
                 try:
                     data, _ = self.sock.recvfrom(2048)
                 except (BlockingIOError, InterruptedError):
@@ -211,8 +243,9 @@ class LinkBackend:
 
     def connect(self) -> None:
         """Open the link session: HELLO (the same nonce each time) until the rover's WELCOME."""
+        self._open_socket()
         self.gate.restart()
-        self.busy = False
+        self.busy, self._lost = False, False
         self._send(MsgType.HELLO)
         welcome = self._wait(lambda: self._send(MsgType.HELLO), MsgType.WELCOME, timeout=self.connect_timeout)
         if welcome is None:
@@ -235,13 +268,25 @@ class LinkBackend:
         if reference:
             raise ValueError("a rover cannot remove its terrain: reference runs exist in simulation only")
         self.limiter.reset()
-        if self.gate.session is None:
-            self.connect()
         seed = int(seed) % 2**63
-        sent = self._send(MsgType.RESET, seed)
-        # the rover builds its episode (an emulator its terrain): up to connect_timeout
-        st = self._wait(self._resend, MsgType.STATE, sent, timeout=self.connect_timeout)
+        st = None
+        for fresh in (False, True):
+            # a new session when there is none, when the last one lost the link (the rover may
+            # have restarted or served another host since), or when the old one gets no answer
+            if fresh or self.gate.session is None or self._lost:
+                self.connect()
+                fresh = True
+            self.busy = False
+            sent = self._send(MsgType.RESET, seed)
+            # the rover builds its episode (an emulator its terrain): up to connect_timeout
+            st = self._wait(self._resend, MsgType.STATE, sent, timeout=self.connect_timeout)
+            if st is not None or fresh:
+                break
         if st is None:
+            if self.busy:
+                raise ConnectionError(
+                    f"the rover at {self.remote} is busy: another host's session took it first"
+                )
             raise ConnectionError(f"no state from the rover at {self.remote} within {self.connect_timeout} s")
         self._trips_seen, self._tripped = st.watchdog_trips, False
         self._armed = True
@@ -261,6 +306,7 @@ class LinkBackend:
             raise
         if st is None:
             self.stop()
+            self._lost = True
             raise LinkLost(f"no state from the rover at {self.remote} within {self.link_timeout} s")
         return Reading(st.rover, None)
 
@@ -300,11 +346,14 @@ class LinkBackend:
         if self._closed or self.gate.session is None:
             return
         self.limiter.reset()
-        self._command(_ZERO, False)
-        self._send(MsgType.STOP)
-        for _ in range(2):
-            self._resend()
         self._armed = False
+        try:
+            self._command(_ZERO, False)
+            self._send(MsgType.STOP)
+            for _ in range(2):
+                self._resend()
+        except LinkLost:
+            self._lost = True  # nothing reaches the rover; its watchdog stops the wheels
 
     def close(self) -> None:
         """Stop the rover (a zero command last) and close the socket; safe to call twice."""
@@ -314,7 +363,8 @@ class LinkBackend:
             self.stop()
         finally:
             self._closed = True
-            self.sock.close()
+            if self.sock is not None:
+                self.sock.close()
             if self.view is not None:
                 self.view.close()
 

@@ -69,9 +69,15 @@ MIN_KEY_BYTES = 16
 # datagrams is days of a 20 Hz link lost, and a counter near 2**64 would end the session (every
 # later one would be ``out_of_order``).
 MAX_COUNTER_GAP = 2**24
-# The rover keeps at most this many handshakes pending (HELLOs answered, no datagram of them yet);
-# the oldest goes first.
-MAX_PENDING = 16
+# The rover keeps one pending handshake (a HELLO answered, no datagram of it yet) per source
+# address, at most this many in all, the oldest dropped first: a flood of HELLOs from one address
+# replaces only that address's own.
+MAX_PENDING = 64
+# The rover's nonce for a HELLO follows from the nonce, a secret of its boot and the epoch of its
+# clock (s): every copy of a HELLO within an epoch gets the same WELCOME, and a HELLO and first
+# datagram recorded in an earlier epoch make another session than they did then. A pending
+# handshake lives two epochs at most.
+HANDSHAKE_EPOCH = 30.0
 # A live session that sent nothing for this long (s, the rover's wall clock) no longer holds the
 # rover: another host's HELLO is answered. Assumed: eight watchdog timeouts, so the wheels have
 # long stopped (in realtime) and a host that only stalls for a second keeps its rover.
@@ -142,21 +148,24 @@ _KEY_HELP = (
 def load_key(path: str | Path) -> bytes:
     """Return the shared key of a key file: hex or base64 text of >= 16 random bytes.
 
-    Whitespace anywhere is ignored, so ``xxd -p`` output and wrapped base64 read as one line.
-    Both ends of a link read their key with this function (``zoe emulate --key-file``,
-    ``ZoeHardwareEnv(key=load_key(...))``). Raises ValueError saying what the file holds instead
-    and what was expected: binary data, a passphrase (letters only), base64 that is not in its
-    canonical form, a short key, or a key that is not random (fewer distinct byte values than half
-    its length: an all-zero or repeated pattern).
+    Whitespace anywhere is ignored, so ``xxd -p`` output and wrapped base64 read as one line, and
+    so is a UTF-8 byte-order mark (an editor's). Both ends of a link read their key with this
+    function (``zoe emulate --key-file``, ``ZoeHardwareEnv(key=load_key(...))``). Raises
+    ValueError saying what the file holds instead and what was expected: binary data; a passphrase
+    (letters only, or base64 text without both upper- and lower-case letters, which random base64
+    of 16 bytes or more lacks with a probability below 1e-4); base64 that is not in its canonical
+    form; a short key; a key that is not random (fewer distinct byte values than half its length,
+    a repeated block, or bytes in arithmetic progression). A passphrase that happens to be
+    canonical mixed-case base64 cannot be told from a key: make keys with ``zoe keygen``.
     """
     try:
-        text = Path(path).read_text(encoding="ascii")
+        text = Path(path).read_bytes().removeprefix(b"\xef\xbb\xbf").decode("ascii")
     except UnicodeDecodeError:
         raise ValueError(f"key file {path}: not text; {_KEY_HELP}") from None
     compact = "".join(text.split())
     if not compact:
         raise ValueError(f"key file {path} is empty; {_KEY_HELP}")
-    if all(c in "0123456789abcdefABCDEF" for c in compact) and len(compact) % 2 == 0:
+    if _is_hex(compact) and len(compact) % 2 == 0:
         key = bytes.fromhex(compact)
     elif compact.isalpha():
         raise ValueError(f"key file {path}: letters only, a passphrase, not a key; {_KEY_HELP}")
@@ -171,12 +180,31 @@ def load_key(path: str | Path) -> bytes:
         raise ValueError(
             f"key file {path}: a key of {len(key)} bytes is too short; at least {MIN_KEY_BYTES} are needed"
         )
-    if len(set(key)) < len(key) // 2:
+    if len(set(key)) < len(key) // 2 or _patterned(key):
         raise ValueError(
-            f"key file {path}: a key of {len(key)} bytes with only {len(set(key))} distinct byte values "
-            f"is not random (an all-zero or repeated key); {_KEY_HELP}"
+            f"key file {path}: a key of {len(key)} bytes ({len(set(key))} distinct byte values) with a "
+            f"pattern is not random (all zero, a repeated block, or a counting sequence); {_KEY_HELP}"
+        )
+    as_base64 = not (_is_hex(compact) and len(compact) % 2 == 0)
+    if as_base64 and not (any(c.isupper() for c in compact) and any(c.islower() for c in compact)):
+        raise ValueError(
+            f"key file {path}: base64 without both upper- and lower-case letters reads as a "
+            f"passphrase, not a key; {_KEY_HELP}"
         )
     return key
+
+
+def _is_hex(text: str) -> bool:
+    return all(c in "0123456789abcdefABCDEF" for c in text)
+
+
+def _patterned(key: bytes) -> bool:
+    """Return True for a key that repeats a shorter block or whose bytes step by a constant."""
+    n = len(key)
+    if any(n % p == 0 and key == key[:p] * (n // p) for p in range(1, n // 2 + 1)):
+        return True
+    steps = {(key[i + 1] - key[i]) % 256 for i in range(n - 1)}
+    return len(steps) == 1
 
 
 def generate_key(path: str | Path, nbytes: int = 32) -> bytes:
@@ -375,13 +403,16 @@ def _derive(key: bytes | None, host_nonce: bytes, rover_nonce: bytes, role: Dire
 
 @dataclass
 class _Pending:
-    """A handshake the rover answered: the session its WELCOME names, the HELLO's nonce, and the
-    fastest clock offset of the HELLO's copies (the first datagram's staleness is judged by it)."""
+    """A handshake the rover answered: the session its WELCOME names, the HELLO's nonce, where
+    it came from, when, and the clock offset of its first copy (the session's staleness starts
+    from it)."""
 
     session: _Session
     nonce: bytes
     welcome: bytes  # the WELCOME's payload
     offset: float
+    source: object
+    created: float
 
 
 # The reasons a well-formed datagram is refused (LinkEnd.accept), besides ``malformed_<reason>``
@@ -453,10 +484,12 @@ class LinkEnd:
         self._used: set[bytes] = set()  # host nonces whose sessions went live (rover)
         self._heard = -math.inf  # when the live session's last datagram was accepted (rover)
         self._hello_nonce: bytes | None = None
+        self._session_nonce: bytes | None = None  # the HELLO nonce of the session under way (host)
         self._counter = 0
         self._sealed: tuple[MsgType, Body] | None = None
         self._last = -1
         self._offset: float | None = None
+        self._base: float | None = None  # the offset the session started from
 
     # -- sessions ----------------------------------------------------------------
 
@@ -470,7 +503,7 @@ class LinkEnd:
 
     def restart(self) -> None:
         """Forget the session under way: the next :meth:`hello` opens a new one (host only)."""
-        self.session, self._hello_nonce, self._sealed = None, None, None
+        self.session, self._hello_nonce, self._sealed, self._session_nonce = None, None, None, None
 
     def busy(self, now: float) -> bool:
         """Return True while a live session holds the rover at ``now`` (rover)."""
@@ -480,38 +513,51 @@ class LinkEnd:
         """Return the WELCOME that answers an accepted HELLO (rover only): the same for every copy."""
         if self.role != "rover" or hello.type != MsgType.HELLO or not isinstance(hello.body, bytes):
             raise RuntimeError("the rover answers a HELLO")
-        pending = next((p for p in self._pending.values() if p.nonce == hello.body), None)
+        pending = next((p for p in reversed(self._pending.values()) if p.nonce == hello.body), None)
         if pending is None:
             raise RuntimeError("this HELLO has no pending session: it was refused, or its session opened")
         return encode(
             MsgType.WELCOME, self.sending, pending.session.id, 0, stamp, pending.welcome, self._handshake_key
         )
 
-    def _answer_hello(self, nonce: bytes, offset: float, now: float, stamp: float) -> None:
+    def _busy_reply(self, nonce: bytes, now: float) -> None:
+        self.reply = encode(MsgType.BUSY, self.sending, 0, 0, now, nonce, self._handshake_key)
+
+    def _answer_hello(self, nonce: bytes, offset: float, now: float, source: object) -> None:
+        """Answer a verified HELLO (rover): WELCOME (stamped with the rover's clock) or BUSY."""
         if nonce in self._used:
             raise ProtocolError("replayed", "this HELLO's session has opened before")
         if self.busy(now):
-            self.reply = encode(MsgType.BUSY, self.sending, 0, 0, stamp, nonce, self._handshake_key)
+            self._busy_reply(nonce, now)
             raise ProtocolError("busy", "another host's session is live")
-        pending = next((p for p in self._pending.values() if p.nonce == nonce), None)
+        for sid in [k for k, p in self._pending.items() if now - p.created > 2 * HANDSHAKE_EPOCH]:
+            del self._pending[sid]
+        epoch = int(now // HANDSHAKE_EPOCH).to_bytes(8, "little", signed=True)
+        rover_nonce = hmac.new(self._secret, nonce + epoch, hashlib.sha256).digest()[:NONCE_SIZE]
+        session = _derive(self.key, nonce, rover_nonce, self.sending)
+        pending = self._pending.get(session.id)
         if pending is None:
-            rover_nonce = hmac.new(self._secret, nonce, hashlib.sha256).digest()[:NONCE_SIZE]
-            session = _derive(self.key, nonce, rover_nonce, self.sending)
+            # one handshake per source address: a new one from there replaces the one before
+            for sid in [k for k, p in self._pending.items() if p.source == source and p.nonce != nonce]:
+                del self._pending[sid]
             body = nonce + rover_nonce + bytes([int(self.pacing)])
-            pending = _Pending(session, nonce, body, offset)
+            pending = _Pending(session, nonce, body, offset, source, now)
             self._pending[session.id] = pending
             while len(self._pending) > MAX_PENDING:
                 self._pending.popitem(last=False)
         else:
-            pending.offset = min(pending.offset, offset)
-            self._pending.move_to_end(pending.session.id)
+            # a copy that claims to be faster than the first by more than max_age is not believed
+            if pending.offset - self.max_age <= offset < pending.offset:
+                pending.offset = offset
+            self._pending.move_to_end(session.id)
         self.reply = encode(
-            MsgType.WELCOME, self.sending, pending.session.id, 0, stamp, pending.welcome, self._handshake_key
+            MsgType.WELCOME, self.sending, session.id, 0, now, pending.welcome, self._handshake_key
         )
 
     def _switch(self, session: _Session, offset: float | None) -> None:
         self.session = session
         self._counter, self._last, self._offset, self._sealed = 0, -1, offset, None
+        self._base = offset
         self.released = False
 
     # -- datagrams -------------------------------------------------------------------
@@ -543,12 +589,13 @@ class LinkEnd:
             msg_type, self.sending, self.session.id, self._counter, stamp, body, self.session.send_key
         )
 
-    def accept(self, data: bytes, now: float) -> Message | None:
-        """Return the message if ``data`` (received at local time ``now``) passes, else None (counted)."""
+    def accept(self, data: bytes, now: float, source: object = None) -> Message | None:
+        """Return the message if ``data`` (received at local time ``now`` from ``source``, the
+        sender's address) passes, else None (counted)."""
         self.counts["received"] += 1
         self.reply = None
         try:
-            message = self._check(data, now)
+            message = self._check(data, now, source)
         except ProtocolError as err:
             reason = err.reason
             reason = reason if reason in REFUSALS else f"malformed_{reason}"
@@ -559,7 +606,7 @@ class LinkEnd:
         self.last_refusal = None
         return message
 
-    def _check(self, data: bytes, now: float) -> Message:
+    def _check(self, data: bytes, now: float, source: object) -> Message:
         msg_type, flags, way, sid, counter, stamp, signed, payload, mac = _parse(data)
         if way != self.receiving:
             raise ProtocolError("direction")
@@ -571,15 +618,15 @@ class LinkEnd:
         if msg_type == MsgType.HELLO:  # the rover's side: anyone with the key may ask for a session
             self._verify(self._handshake_key, signed, mac)
             assert isinstance(body, bytes)
-            self._answer_hello(body, now - stamp, now, stamp)
+            self._answer_hello(body, now - stamp, now, source)
             return Message(msg_type, sid, counter, stamp, body)
         if msg_type in (MsgType.WELCOME, MsgType.BUSY):  # the host's side: answers to its own HELLO
             self._verify(self._handshake_key, signed, mac)
             assert isinstance(body, bytes)
+            if msg_type == MsgType.BUSY and body in (self._hello_nonce, self._session_nonce):
+                return Message(msg_type, sid, counter, stamp, body)  # the rover is another host's
             if self._hello_nonce is None or body[:NONCE_SIZE] != self._hello_nonce:
                 raise ProtocolError("session", f"a {msg_type.name} to another HELLO")
-            if msg_type == MsgType.BUSY:
-                return Message(msg_type, sid, counter, stamp, body)
             try:
                 pacing = Pacing(body[2 * NONCE_SIZE])
             except ValueError:
@@ -589,7 +636,7 @@ class LinkEnd:
                 raise ProtocolError("session", "the WELCOME's session id does not follow from its nonces")
             self._switch(session, now - stamp)
             self.pacing = pacing
-            self._hello_nonce = None
+            self._session_nonce, self._hello_nonce = self._hello_nonce, None
             return Message(msg_type, sid, counter, stamp, body)
         pending = self._pending.get(sid)
         if self.session is not None and self.session.id == sid:
@@ -606,16 +653,18 @@ class LinkEnd:
         if counter > max(last, 0) + MAX_COUNTER_GAP:
             raise ProtocolError("counter_jump", f"{counter} after {last}")
         offset = now - stamp
-        if base is not None and offset < base - self.max_age:
-            raise ProtocolError("future", f"{base - offset:.3f} s ahead of the sender's clock")
+        start = self._base if session is self.session else base
+        if start is not None and offset < start - self.max_age:  # against where the session
+            raise ProtocolError("future", f"{start - offset:.3f} s ahead of the sender's clock")
         if base is not None and offset - base > self.max_age:
             raise ProtocolError("stale")
         if session is not self.session:  # the first valid datagram of a pending session: take it
-            if self.busy(now):
-                raise ProtocolError("busy", "another host's session is live")
             assert pending is not None
             del self._pending[sid]
-            self._used.add(pending.nonce)
+            self._used.add(pending.nonce)  # opened or refused, this handshake is spent
+            if self.busy(now):
+                self._busy_reply(pending.nonce, now)
+                raise ProtocolError("busy", "another host's session is live")
             self._switch(session, base)
         self._last = counter
         if self._offset is None or offset < self._offset:
