@@ -1021,3 +1021,25 @@ def test_a_websocket_client_on_loopback_receives_the_live_pose_of_zoe_emulate():
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def test_a_hardware_sessions_live_view_advertises_only_what_a_rover_publishes():
+    import json
+
+    from websockets.sync.client import connect
+
+    env = ZoeHardwareEnv("udp://127.0.0.1:9", live_port=0)
+    try:
+        with connect(
+            f"ws://127.0.0.1:{env.view.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10
+        ) as ws:
+            topics: set[str] = set()
+            with contextlib.suppress(TimeoutError):
+                while True:
+                    m = ws.recv(timeout=0.5)
+                    if isinstance(m, str) and json.loads(m)["op"] == "advertise":
+                        topics |= {c["topic"] for c in json.loads(m)["channels"]}
+    finally:
+        env.close()
+    assert {"/zoe/pose", "/zoe/state", "/zoe/link", "/zoe/command"} <= topics
+    assert not topics & {"/zoe/pose_true", "/zoe/odom"}  # the truth a rover never has

@@ -8,8 +8,8 @@ with one property per field), so Foxglove can list, plot and draw them:
 topic                  schema                    what
 =====================  ========================  ==================================================
 ``/zoe/pose``          ``foxglove.FrameTransform``  ``odom`` -> ``rover``: the rover's pose estimate
-``/zoe/pose_true``     ``foxglove.FrameTransform``  ``map`` -> ``rover_true``: the true pose (simulation)
-``/zoe/odom``          ``foxglove.FrameTransform``  ``map`` -> ``odom``: the odometry frame (simulation)
+``/zoe/pose_true``     ``foxglove.FrameTransform``  ``map`` -> ``rover_true``: the true pose (``truth=True``)
+``/zoe/odom``          ``foxglove.FrameTransform``  ``map`` -> ``odom``: the odometry frame (``truth=True``)
 ``/zoe/scene``         ``foxglove.SceneUpdate``  the commanded path (in ``odom``); the terrain (in ``map``,
                                                  simulation only: a rover has no map of it)
 ``/zoe/state``         JSON ``zoe_env.State``    the rover's readings and estimates, and its status
@@ -187,6 +187,7 @@ class RoverView:
         track: str = DEFAULT_TRACK,
         name: str = "zoe_env",
         clock: Callable[[], int] | None = None,
+        truth: bool = False,
     ) -> None:
         try:
             import foxglove
@@ -203,8 +204,11 @@ class RoverView:
         self.track = track
         ctx = self.context
         self.pose_channel = channels.FrameTransformChannel("/zoe/pose", context=ctx)
-        self.true_pose_channel = channels.FrameTransformChannel("/zoe/pose_true", context=ctx)
-        self.odom_channel = channels.FrameTransformChannel("/zoe/odom", context=ctx)
+        # what only a simulation has: advertised only by a view of one (a rover has no truth)
+        self.true_pose_channel = (
+            channels.FrameTransformChannel("/zoe/pose_true", context=ctx) if truth else None
+        )
+        self.odom_channel = channels.FrameTransformChannel("/zoe/odom", context=ctx) if truth else None
         self.scene_channel = channels.SceneUpdateChannel("/zoe/scene", context=ctx)
         json_channel = foxglove.Channel
         self.state_channel = json_channel("/zoe/state", schema=STATE_SCHEMA, context=ctx)
@@ -259,10 +263,14 @@ class RoverView:
 
     def true_pose(self, position: Sequence[float], rotation: Sequence[float]) -> None:
         """Publish the true pose (``map`` -> ``rover_true``): the chassis origin and its rotation matrix."""
+        if self.true_pose_channel is None:
+            raise RuntimeError("this view has no truth channels: RoverView(truth=True) is a simulation's")
         self._transform(self.true_pose_channel, "map", "rover_true", position, rotation)
 
     def odometry_frame(self, x: float, y: float, z: float, yaw: float) -> None:
         """Publish where the odometry frame lies in the map (``map`` -> ``odom``)."""
+        if self.odom_channel is None:
+            raise RuntimeError("this view has no truth channels: RoverView(truth=True) is a simulation's")
         self._transform(self.odom_channel, "map", "odom", (x, y, z), _attitude(0.0, 0.0, yaw))
 
     def _entity(self, frame: str, entity_id: str, **primitives: Any) -> Any:
@@ -404,7 +412,11 @@ class FoxgloveRecorder(gym.Wrapper[Any, Any, Any, Any]):
         self._dt_ns = round(float(base.dt) * 1e9)
         self._sim_ns = 0
         self.view = RoverView(
-            mcap_path, live_port, track=getattr(base, "track", DEFAULT_TRACK), clock=lambda: self._sim_ns
+            mcap_path,
+            live_port,
+            track=getattr(base, "track", DEFAULT_TRACK),
+            clock=lambda: self._sim_ns,
+            truth=True,
         )
         self._backend = base.backend
 

@@ -116,7 +116,7 @@ def emulate_main(args: argparse.Namespace) -> int:
 
             # a lockstep log is stamped with the emulator's simulated time
             clock = None if args.realtime else (lambda: round(emulator[0].sim_time * 1e9) if emulator else 0)
-            view = RoverView(args.log, args.foxglove, name="zoe_env emulator", clock=clock)
+            view = RoverView(args.log, args.foxglove, name="zoe_env emulator", clock=clock, truth=True)
             hook = emulator_publisher(view)
         try:
             emu = RoverEmulator(
