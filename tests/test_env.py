@@ -554,3 +554,25 @@ def test_spawned_vector_workers_find_the_ids_by_their_module():
         assert obs.shape == (2, interface.OBS_SIZE)
     finally:
         genv.close()
+
+
+def test_an_env_pickles_as_its_constructor_arguments_and_comes_back_the_same():
+    """Like Gymnasium's EzPickle envs: a few hundred bytes, not the MuJoCo state; unpickled, the
+    same seed gives the same trajectory, bitwise."""
+    import pickle
+
+    env = gym.make("ZoeRough-v1", track="feedforward", sensing="ideal")
+    env.reset(seed=5)
+    env.step(np.full(4, 0.3, dtype=np.float32))  # mid-episode: the pickle does not carry it
+    data = pickle.dumps(env)
+    assert len(data) < 4096, len(data)
+    clone = pickle.loads(data)
+    runs = []
+    for e in (env, clone):
+        obs, _ = e.reset(seed=7)
+        steps = [obs.tobytes()] + [e.step(np.full(4, 0.4, dtype=np.float32))[0].tobytes() for _ in range(20)]
+        runs.append(steps)
+    assert runs[0] == runs[1]
+    assert clone.unwrapped.track == "feedforward" and clone.unwrapped.config == env.unwrapped.config
+    env.close()
+    clone.close()

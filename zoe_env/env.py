@@ -13,6 +13,7 @@ from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from zoe_env import interface
@@ -150,7 +151,7 @@ class RoverEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         return obs.copy(), outcome.reward, outcome.terminated, outcome.truncated, info
 
 
-class ZoeEnv(RoverEnv):
+class ZoeEnv(RoverEnv, EzPickle):
     """Zoë, a passively steered rover, following a commanded path over terrain, in MuJoCo.
 
     Observation: what Zoë's own sensors and estimators give, laid out by
@@ -256,6 +257,26 @@ class ZoeEnv(RoverEnv):
             cfg.track,
             info_truth,
             reject_invalid_actions,
+        )
+        # pickled as its constructor's arguments (a few hundred bytes), not its MuJoCo state:
+        # unpickled, it is a fresh env of the same configuration, to be reset (after
+        # RoverEnv.__init__, whose cooperative chain would call EzPickle.__init__ without them)
+        EzPickle.__init__(
+            self,
+            preset,
+            terrain=terrain,
+            command=command,
+            sensing=sensing,
+            randomisation=randomisation,
+            episode=episode,
+            track=track,
+            info_truth=info_truth,
+            reject_invalid_actions=reject_invalid_actions,
+            map_pose=map_pose,
+            render_mode=render_mode,
+            width=width,
+            height=height,
+            model_edit=model_edit,
         )
         self.render_mode = render_mode
         self.terrain_config = cfg.terrain
