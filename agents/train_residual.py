@@ -1,11 +1,13 @@
 """Train a residual agent (stable-baselines3) from an rl-baselines3-zoo hyperparameter file.
 
-``zoe train [--conf agents/hyperparams/sac.yml] [--env ZoeRough-v1] --seed S --out DIR`` or
-``python agents/train_residual.py ...``. The YAML is the zoo's format, keyed by env id: the
-algorithm's hyperparameters, ``n_timesteps``, ``n_envs``, ``normalize``, ``env_kwargs`` and the
-``env_wrapper`` that makes the env a residual one (``zoe_env.residual.ResidualAction`` and its
-config); ``python -m rl_zoo3.train --algo sac --gym-packages zoe_env --env ZoeRough-v1
---conf-file agents/hyperparams/sac.yml`` trains from the same file.
+``zoe train [--conf sac] [--env ZoeRough-v1] --seed S --out DIR`` or ``python
+agents/train_residual.py ...``; ``--conf`` takes a shipped file by name (``sac``,
+``sac_path_following``: ``zoe train --print-conf NAME`` prints its path) or any path. The YAML is
+the zoo's format, keyed by env id: the algorithm's hyperparameters, ``n_timesteps``, ``n_envs``,
+``normalize``, ``env_kwargs`` and the ``env_wrapper`` that makes the env a residual one
+(``zoe_env.residual.ResidualAction`` and its config); ``python -m rl_zoo3.train --algo sac
+--gym-packages zoe_env --env ZoeRough-v1 --conf-file "$(zoe train --print-conf sac)"`` trains
+from the same file.
 
 Seeds: every training episode's seed is drawn from the training range (0-99,999) by
 ``TrainingSeeds``, whatever ``--seed`` is; validation replays the same tuning seeds
@@ -17,14 +19,15 @@ DIR receives the agent (``residual.toml``, ``model.zip``, ``vecnormalize.pkl``),
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import time
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 HERE = Path(__file__).resolve().parent
+SHIPPED_CONFS = {path.stem: path for path in sorted((HERE / "hyperparams").glob("*.yml"))}
+RL_EXTRA = "pip install torch==2.13.0 'zoe-env[rl]' (the CPU build of torch first)"
 # tuning seeds (zoe_env.leaderboard.suite.TUNING_BASES["agents_validation"]), replayed at every
 # evaluation, so that the points of a learning curve compare
 VALIDATION_SEEDS = tuple(range(100_000, 100_008))
@@ -33,6 +36,8 @@ MAX_SEED = 2**31 - 1  # what numpy and torch accept as a seed
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:
     """Return ``KEY=VALUE`` pairs as a dict, each value read as YAML (numbers, true, [lists])."""
+    import yaml
+
     out = {}
     for pair in pairs:
         key, sep, text = pair.partition("=")
@@ -44,6 +49,8 @@ def _overrides(pairs: list[str]) -> dict[str, Any]:
 
 def load_hyperparams(conf: Path, env_id: str) -> dict[str, Any]:
     """Return the zoo hyperparameters of ``env_id`` in ``conf``; raise SystemExit naming what is missing."""
+    import yaml
+
     table = yaml.safe_load(conf.read_text(encoding="utf-8"))
     if env_id not in table:
         raise SystemExit(f"{conf} has no entry for {env_id}; it has {sorted(table)}")
@@ -77,7 +84,7 @@ def base_return(conf: str | Path, env_id: str = "ZoeRough-v1") -> float:
     in the same residual env, the level a learning curve must rise above."""
     import numpy as np
 
-    hyper = load_hyperparams(Path(conf), env_id)
+    hyper = load_hyperparams(conf_path(str(conf)), env_id)
     env = make_env(env_id, dict(hyper.get("env_kwargs") or {}), residual_kwargs(hyper), False)
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
     returns = []
@@ -109,7 +116,7 @@ def train(args: argparse.Namespace) -> Path:
         import torch
 
         torch.set_num_threads(args.threads)
-    hyper = load_hyperparams(Path(args.conf), args.env)
+    hyper = load_hyperparams(conf_path(args.conf), args.env)
     overrides = _overrides(args.set)
     algo = {"sac": SAC, "td3": TD3, "ppo": PPO}[args.algo]
     n_timesteps = int(args.timesteps or hyper.pop("n_timesteps"))
@@ -168,7 +175,7 @@ def train(args: argparse.Namespace) -> Path:
     ResidualConfig.from_dict({**wrapper, "track": track, "algo": algo.__name__}).dump(out)
     record = {
         "env": args.env,
-        "conf": str(args.conf),
+        "conf": args.conf,  # a shipped file's name, or the path as given
         "algo": algo.__name__,
         "seed": args.seed,
         "timesteps": n_timesteps,
@@ -188,12 +195,18 @@ def train(args: argparse.Namespace) -> Path:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Return the command line's arguments."""
     p = argparse.ArgumentParser(prog="zoe train", description=__doc__.splitlines()[0])
-    p.add_argument("--conf", default=str(HERE / "hyperparams" / "sac.yml"), help="zoo hyperparameter file")
+    names = ", ".join(SHIPPED_CONFS)
+    p.add_argument(
+        "--conf", default="sac", help=f"zoo hyperparameter file: a shipped one by name ({names}) or a path"
+    )
+    p.add_argument(
+        "--print-conf", metavar="NAME", help="print the path of a shipped hyperparameter file and exit"
+    )
     p.add_argument("--env", default="ZoeRough-v1", help="its env id key (default ZoeRough-v1)")
     p.add_argument("--algo", default="sac", choices=("sac", "td3", "ppo"))
     p.add_argument("--seed", type=int, default=0, help=f"the run's seed, 0 to {MAX_SEED}")
     p.add_argument("--timesteps", type=int, help="env steps (default: the file's n_timesteps)")
-    p.add_argument("--out", required=True, help="the agent's folder")
+    p.add_argument("--out", help="the agent's folder (required to train)")
     p.add_argument("--eval-freq", type=int, default=5000, help="env steps between validations")
     p.add_argument("--eval-episodes", type=int, default=len(VALIDATION_SEEDS))
     p.add_argument(
@@ -208,9 +221,34 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def conf_path(conf: str) -> Path:
+    """Return the hyperparameter file ``conf`` names: a shipped one by name, or a path."""
+    if conf in SHIPPED_CONFS:
+        return SHIPPED_CONFS[conf]
+    path = Path(conf)
+    if not path.is_file():
+        raise SystemExit(
+            f"zoe train: --conf {conf!r} is neither a shipped file ({', '.join(SHIPPED_CONFS)}) nor a file"
+        )
+    return path
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Train and print where the agent went."""
-    out = train(parse_args(argv))
+    """Train and print where the agent went (or, with --print-conf, a shipped file's path)."""
+    args = parse_args(argv)
+    if args.print_conf is not None:
+        if args.print_conf not in SHIPPED_CONFS:
+            names = ", ".join(SHIPPED_CONFS)
+            raise SystemExit(f"zoe train: no shipped file {args.print_conf!r}; they are {names}")
+        print(SHIPPED_CONFS[args.print_conf])
+        return
+    if args.out is None:
+        raise SystemExit("zoe train: --out DIR is required: the folder the agent goes to")
+    missing = [m for m in ("yaml", "stable_baselines3", "torch") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise SystemExit(f"zoe train needs {', '.join(missing)}, of the rl extra: {RL_EXTRA}")
+    conf_path(args.conf)  # a bad --conf is refused before anything is built
+    out = train(args)
     print(f"zoe train: the agent is in {out}")
 
 

@@ -218,6 +218,7 @@ def test_zoe_train_writes_an_agent_the_leaderboard_runs_in_its_sandbox(tmp_path)
     folder = tmp_path / "agent"
     record = json.loads((folder / "train.json").read_text())
     assert record["seed"] == 3 and record["timesteps"] == 200 and record["validation_seeds"][0] >= 100_000
+    assert record["conf"] == "sac"  # the shipped file by name, not a site-packages path
     assert {p.name for p in folder.iterdir()} >= {
         "residual.toml",
         "model.zip",
@@ -243,6 +244,34 @@ def test_zoe_train_writes_an_agent_the_leaderboard_runs_in_its_sandbox(tmp_path)
     finally:
         proc.close()
     assert proc.sandbox_status is not None
+
+
+def test_zoe_train_names_its_shipped_files_and_refuses_others_in_one_line(tmp_path):
+    from zoe_env.cli import main
+
+    for name in ("sac", "sac_path_following"):
+        done = subprocess.run(
+            [sys.executable, "-m", "zoe_env", "train", "--print-conf", name],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,  # any folder
+            timeout=120,
+        )
+        assert done.returncode == 0, done.stderr
+        path = Path(done.stdout.strip())
+        assert path.is_file() and path.name == f"{name}.yml" and "ZoeRough-v1" in path.read_text()
+    for argv, reason in (
+        (["--print-conf", "nope"], "no shipped file 'nope'; they are sac, sac_path_following"),
+        (
+            ["--conf", "nope", "--out", str(tmp_path / "a")],
+            "neither a shipped file (sac, sac_path_following)",
+        ),
+        (["--seed", "1"], "--out DIR is required"),
+    ):
+        with pytest.raises(SystemExit) as err:
+            main(["train", *argv])
+        assert reason in str(err.value), argv
+    assert not (tmp_path / "a").exists()  # refused before anything was built
 
 
 def test_zoe_train_refuses_a_seed_outside_its_range(tmp_path):

@@ -1,6 +1,6 @@
 # rl-baselines3-zoo hyperparameters, keyed by env id: the residual agent of the feedforward track.
-# `python agents/train_residual.py --seed S --out DIR` and `python -m rl_zoo3.train --algo sac
-# --gym-packages zoe_env --env ZoeRough-v1 --conf-file agents/hyperparams/sac.yml` read it.
+# `zoe train --conf sac --seed S --out DIR` and `python -m rl_zoo3.train --algo sac --gym-packages
+# zoe_env --env ZoeRough-v1 --conf-file "$(zoe train --print-conf sac)"` read it.
 ZoeRough-v1:
   n_timesteps: 60000
   n_envs: 2

@@ -1,6 +1,6 @@
 # rl-baselines3-zoo hyperparameters, keyed by env id: the residual agent of the path-following
-# track, on the heading PI. `python agents/train_residual.py --conf agents/hyperparams/sac_path_following.yml
-# --seed S --out DIR` and `python -m rl_zoo3.train ... --conf-file` this file read it.
+# track, on the heading PI. `zoe train --conf sac_path_following --seed S --out DIR` and
+# `python -m rl_zoo3.train ... --conf-file "$(zoe train --print-conf sac_path_following)"` read it.
 ZoeRough-v1:
   n_timesteps: 60000
   n_envs: 2
