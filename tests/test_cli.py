@@ -102,3 +102,22 @@ def test_a_readme_without_its_markers_fails_before_anything_runs(tmp_path):
         main(["leaderboard", "--quick", "--db", str(db), "--readme", str(page)])
     assert not db.exists()  # refused before the store was opened, so no episode ran
     assert page.read_text() == "# a README with no generated block\n"
+
+
+def test_a_missing_extra_is_one_line_before_any_episode(tmp_path, monkeypatch):
+    """Without matplotlib, --html and --plots are refused at once, naming the extra, before the
+    run (once, they failed after every episode had run)."""
+    import importlib.util
+
+    from zoe_env.cli import main
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name, *a)
+    )
+    db = tmp_path / "lb.db"
+    for flag, value in (("--html", str(tmp_path / "p.html")), ("--plots", str(tmp_path / "plots"))):
+        with pytest.raises(SystemExit) as err:
+            main(["leaderboard", "--quick", "--db", str(db), flag, value])
+        assert "needs matplotlib, of the viz extra: pip install 'zoe-env[viz]'" in str(err.value)
+    assert not db.exists()  # refused before the store was opened

@@ -1043,3 +1043,32 @@ def test_a_hardware_sessions_live_view_advertises_only_what_a_rover_publishes():
         env.close()
     assert {"/zoe/pose", "/zoe/state", "/zoe/link", "/zoe/command"} <= topics
     assert not topics & {"/zoe/pose_true", "/zoe/odom"}  # the truth a rover never has
+
+
+def test_a_busy_port_is_one_line_naming_the_port_and_the_flag():
+    import socket
+
+    from zoe_env.cli import main
+
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    tcp.bind(("127.0.0.1", 0))
+    tcp.listen()
+    try:
+        port = udp.getsockname()[1]
+        with pytest.raises(SystemExit) as err:
+            main(["emulate", "--env", "ZoeFlat-v1", "--port", str(port), "--duration", "1"])
+        assert f"cannot bind udp://127.0.0.1:{port}" in str(err.value) and "--port" in str(err.value)
+        busy = tcp.getsockname()[1]
+        for argv in (
+            ["emulate", "--env", "ZoeFlat-v1", "--port", "0", "--foxglove", str(busy), "--duration", "1"],
+            ["run", "--env", "ZoeFlat-v1", "--foxglove", str(busy)],
+        ):
+            with pytest.raises(SystemExit) as err:
+                main(argv)
+            assert f"cannot serve the live view on 127.0.0.1:{busy}" in str(err.value), argv
+            assert "--foxglove PORT" in str(err.value)
+    finally:
+        udp.close()
+        tcp.close()

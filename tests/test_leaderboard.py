@@ -400,13 +400,26 @@ def test_evaluate_cli_scores_any_seeds_outside_the_suite(tmp_path):
     assert "seed 1200050" in done.stdout and "seed 1200051" in done.stdout and "stratum score" in done.stdout
 
 
-def test_quick_is_a_smoke_run_labelled_as_no_ranking(tmp_path):
+def test_quick_is_a_smoke_run_that_claims_no_rank_anywhere(tmp_path):
+    import json
+
+    out = {k: tmp_path / f"q.{k}" for k in ("md", "json", "html")}
     cmd = [sys.executable, "-m", "zoe_env.cli", "leaderboard", "--quick", "--db", str(tmp_path / "q.db")]
+    cmd += ["--markdown", str(out["md"]), "--json", str(out["json"]), "--html", str(out["html"])]
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "no ranking" in done.stdout and "heading-v1+" in done.stdout and "scipy" in done.stdout
-    ranked = [line.split()[1] for line in done.stdout.splitlines() if line[:4].strip().isdigit()]
-    assert set(ranked) == {"kinematic_2d", "kinematic_3d"}
+    assert "QUICK: quick smoke run" in done.stdout and "heading-v1+" in done.stdout and "scipy" in done.stdout
+    rows = [line.split() for line in done.stdout.splitlines() if line.split()[:1] == ["-"]]
+    assert {r[1] for r in rows} == {"kinematic_2d", "kinematic_3d"}  # listed, rank "-"
+    assert not any(line[:4].strip().isdigit() for line in done.stdout.splitlines())  # no rank
+    for text in (done.stdout, out["md"].read_text(), out["html"].read_text()):
+        assert "claims no rank, no significance and no resolution" in text
+        assert "Holm-significant" not in text and "minimum detectable difference" not in text.lower()
+    report = json.loads(out["json"].read_text())
+    assert report["quick"] is True and report["audit"] == {}
+    for t in report["tracks"].values():
+        assert t["pairs"] == [] and t["min_detectable_difference"] is None
+        assert {e["rank_group"] for e in t["entries"]} == {"-"}
 
 
 def test_ray_cluster_runs_the_episodes(tmp_path, monkeypatch):

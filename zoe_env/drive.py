@@ -130,7 +130,10 @@ def run_main(args: argparse.Namespace) -> int:
     if args.log or args.foxglove is not None:
         from zoe_env.foxglove_view import FoxgloveRecorder
 
-        env = FoxgloveRecorder(env, args.log, args.foxglove)
+        try:
+            env = FoxgloveRecorder(env, args.log, args.foxglove)
+        except (ImportError, OSError) as err:  # the viz extra missing, or the port in use
+            raise SystemExit(f"zoe run: {err}") from None
         if args.foxglove is not None:
             print(f"zoe run: live Foxglove view on ws://127.0.0.1:{env.view.port}", flush=True)
     frames: list[Any] = []

@@ -229,7 +229,15 @@ class RoverView:
             kind = "wall" if clock is None else "simulated"
             self._writer.write_metadata("zoe_env", {"version": __version__, "log_format": "2", "clock": kind})
         if live_port is not None:
-            self.server = foxglove.start_server(name=name, host=host, port=live_port, context=ctx)
+            try:
+                self.server = foxglove.start_server(name=name, host=host, port=live_port, context=ctx)
+            except Exception as err:  # the SDK's FoxgloveError: most often a port in use
+                if self._writer is not None:
+                    self._writer.close()
+                raise OSError(
+                    f"cannot serve the live view on {host}:{live_port} ({err}): is another view on "
+                    "that port? Choose another with --foxglove PORT (0: any free port)"
+                ) from None
         self.port: int | None = None if self.server is None else int(self.server.port)
         self._closed = False
 

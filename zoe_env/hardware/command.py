@@ -116,7 +116,10 @@ def emulate_main(args: argparse.Namespace) -> int:
 
             # a lockstep log is stamped with the emulator's simulated time
             clock = None if args.realtime else (lambda: round(emulator[0].sim_time * 1e9) if emulator else 0)
-            view = RoverView(args.log, args.foxglove, name="zoe_env emulator", clock=clock, truth=True)
+            try:
+                view = RoverView(args.log, args.foxglove, name="zoe_env emulator", clock=clock, truth=True)
+            except (ImportError, OSError) as err:
+                raise SystemExit(f"zoe emulate: {err}") from None
             hook = emulator_publisher(view)
         try:
             emu = RoverEmulator(
@@ -132,6 +135,11 @@ def emulate_main(args: argparse.Namespace) -> int:
             )
         except (ValueError, TypeError) as err:
             raise SystemExit(f"zoe emulate: {err}") from None
+        except OSError as err:  # the UDP port: in use, or not ours to bind
+            raise SystemExit(
+                f"zoe emulate: cannot bind udp://{args.host}:{args.port} ({err.strerror}): is another "
+                "emulator on that port? Choose another with --port"
+            ) from None
         emulator.append(emu)
         if stopped_by:
             emu.stop_serving()  # stopped while starting

@@ -143,6 +143,10 @@ def leaderboard_main(args: argparse.Namespace) -> int:
     from zoe_env.leaderboard.submission import parse_submission
     from zoe_env.leaderboard.suite import load_suite
 
+    if args.html or args.plots:  # before the episodes, not after them
+        from zoe_env._plotting import require_matplotlib
+
+        require_matplotlib("--html and --plots")
     try:
         suite = load_suite(args.suite)
         specs = args.entry or default_specs(args.all)
@@ -197,7 +201,7 @@ def leaderboard_main(args: argparse.Namespace) -> int:
     )
     print(f"{ran} tasks run now; every other episode taken from {store.path}")
     if args.quick:
-        print("quick: one seed per stratum, a smoke run: no ranking is meant by these numbers")
+        report = rep.smoke(report)  # every output says so, and none ranks
     _write(report, args)
     return 0
 

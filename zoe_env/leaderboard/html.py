@@ -13,7 +13,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from zoe_env.leaderboard.report import sandbox_line
+from zoe_env.leaderboard.report import QUICK_BANNER, sandbox_line
 
 __all__ = ["to_html", "write_html"]
 
@@ -27,6 +27,7 @@ tr.group-1 td { background: #eef6ee; }
 td.flagged { color: #b00; font-weight: bold; }
 .meta { color: #555; font-size: 0.9em; }
 img { max-width: 100%; border: 1px solid #ddd; margin: 0.5em 0; }
+.banner { background: #fff3cd; border: 1px solid #e0b100; padding: 0.5em 0.8em; }
 """
 
 
@@ -95,6 +96,7 @@ def _track(track: str, t: dict[str, Any], audit: list[dict[str, Any]], images: d
         out.append(
             "</tbody></table><p class='meta'>score [95 % CI], n episodes; * every episode scored the same</p>"
         )
+    if t["pairs"]:
         names = [e["entry"] for e in entries]
         pair = {(p["a"], p["b"]): p for p in t["pairs"]}
         out.append(
@@ -153,6 +155,8 @@ def to_html(report: dict[str, Any], images: dict[str, str] | None = None) -> str
         f"against its reference run; run {html.escape(report['date'])}; {html.escape(versions)}</p>",
         f"<p class='meta' id='sandbox'>sandbox: Landlock {html.escape(sandbox_line(box))}</p>",
     ]
+    if report.get("quick"):
+        body.insert(1, f"<p class='banner' id='quick'><strong>Quick.</strong> This is a {QUICK_BANNER}.</p>")
     for track, t in report["tracks"].items():
         body += _track(track, t, report.get("audit", {}).get(track, []), images)
     if report["stress"]:

@@ -358,6 +358,27 @@ def build_report(
     }
 
 
+QUICK_BANNER = (
+    "quick smoke run: one episode a stratum, two entries; it shows that the pipeline runs and claims "
+    "no rank, no significance and no resolution"
+)
+
+
+def smoke(report: dict[str, Any]) -> dict[str, Any]:
+    """Return a quick run's report: its numbers without ranks, pairs, audit or minimum detectable
+    difference (one episode a stratum supports none of them), marked ``"quick": true``."""
+    out = copy.deepcopy(report)
+    out["quick"] = True
+    out["audit"] = {}
+    for t in out["tracks"].values():
+        for e in t["entries"]:
+            e["rank_group"] = "-"
+        t["entries"].sort(key=lambda e: (-float(e["score"]), str(e["entry"])))
+        t["pairs"] = []
+        t["min_detectable_difference"] = None
+    return out
+
+
 def _fmt(value: float | None, spec: str) -> str:
     return (
         "-"
@@ -409,6 +430,8 @@ def _header(report: dict[str, Any]) -> str:
 def to_table(report: dict[str, Any]) -> str:
     """Return the report as text for stdout: per track the ranked table, the cells, the pairs."""
     lines = [_header(report)]
+    if report.get("quick"):
+        lines.insert(0, f"QUICK: {QUICK_BANNER}")
     for track, t in report["tracks"].items():
         entries = t["entries"]
         wide = max([12, *(len(e["entry"]) for e in entries)])
@@ -497,6 +520,8 @@ def to_markdown(report: dict[str, Any], tracks: Sequence[str] | None = None, det
     and the stress list (``docs/leaderboard.md``); without it, the ranked tables alone (the README's).
     """
     out = [f"_{_header(report)}_"]
+    if report.get("quick"):
+        out = [f"> **Quick.** This is a {QUICK_BANNER}.", "", *out]
     for track, t in report["tracks"].items():
         if tracks is not None and track not in tracks:
             continue
