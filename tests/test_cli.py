@@ -46,7 +46,9 @@ def test_python_dash_m_zoe_env_is_the_command_line(tmp_path):
 
 
 def test_run_prints_a_heading_error_summary(capsys):
-    assert main(["run", "--env", "ZoeFlat-v1", "--policy", "kinematic2d", "--kw", "episode.length=2"]) == 0
+    assert main(["run", "--env", "ZoeFlat-v1", "--policy", "kinematic_2d", "--set", "episode.length=2"]) == 0
+    # any SPEC zoe evaluate takes: a baseline by its entry name, loaded here
+    assert main(["run", "--env", "ZoeFlat-v1", "--policy", "heading_pi", "--set", "episode.length=1"]) == 0
     out = capsys.readouterr().out
     assert "final_heading_error_deg" in out and "failure                      None" in out
     progress = float(next(line.split()[-1] for line in out.splitlines() if "progress_m" in line))
@@ -64,8 +66,10 @@ def test_run_records_a_video(tmp_path, capsys):
 
 
 def test_run_rejects_unknown_policy_and_bad_kwargs():
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match="--policy 'telepathy'"):
         main(["run", "--policy", "telepathy"])
+    with pytest.raises(SystemExit, match="the entry's name is kinematic_3d"):
+        main(["run", "--policy", "kinematic3d"])
     with pytest.raises(SystemExit, match="KEY=VALUE"):
         main(["run", "--kw", "speed"])
     with pytest.raises(SystemExit, match=r"command\.speed"):
@@ -121,3 +125,64 @@ def test_a_missing_extra_is_one_line_before_any_episode(tmp_path, monkeypatch):
             main(["leaderboard", "--quick", "--db", str(db), flag, value])
         assert "needs matplotlib, of the viz extra: pip install 'zoe-env[viz]'" in str(err.value)
     assert not db.exists()  # refused before the store was opened
+
+
+# one word, one meaning: every flag two subcommands share is the same flag
+SAME_FLAG = {  # flag -> what it is everywhere (metavar, type name or None)
+    "--db": (None, None),
+    "--episode-timeout": (None, "float"),
+    "--step-timeout": (None, "float"),
+    "--foxglove": ("PORT", "int"),
+    "--json": ("PATH", None),
+    "--plots": ("DIR", None),
+    "--set": ("KEY=VALUE", None),
+    "--log": ("MCAP", None),
+    "--policy": ("SPEC", None),
+    "--ray": ("ADDRESS", None),
+    "--seeds": ("A-B", None),
+    "--suite": (None, None),
+    "--workers": (None, "int"),
+    "--env": (None, None),
+    "--stratum": ("NAME", None),  # emulate also takes NAME/CASE: one case of the same stratum
+}
+ALSO = {("--stratum", "emulate"): ("NAME[/CASE]", None)}
+
+
+def _flags() -> dict[str, list[tuple[str, object]]]:
+    import argparse
+
+    from zoe_env.cli import build_parser
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    out: dict[str, list[tuple[str, object]]] = {}
+    for name, sub in commands.choices.items():
+        for action in sub._actions:
+            if action.help == argparse.SUPPRESS:
+                continue  # an old name, refused or mapped with a message
+            for flag in action.option_strings:
+                out.setdefault(flag, []).append((name, action))
+    return out
+
+
+def test_every_flag_two_subcommands_share_means_the_same_in_both():
+    """--seeds is a seed range wherever it appears, --policy a SPEC, --set a KEY=VALUE; no
+    subcommand reuses a shared flag for something else."""
+    for flag, uses in _flags().items():
+        if flag in ("-h", "--help") or len(uses) < 2:
+            continue
+        assert flag in SAME_FLAG, f"{flag} is shared by {[n for n, _ in uses]}: say what it means"
+        metavar, type_name = SAME_FLAG[flag]
+        for name, action in uses:
+            kind = getattr(action.type, "__name__", None)
+            expected = ALSO.get((flag, name), (metavar, type_name))
+            assert (action.metavar, kind) == expected, (flag, name, action.metavar, kind)
+            assert action.choices is None, (flag, name)  # a SPEC everywhere, not a list here
+    assert "--kw" not in _flags()  # the old name of --set: hidden, still read
+
+
+def test_the_old_names_say_their_new_ones():
+    with pytest.raises(SystemExit, match="--num-seeds N"):
+        main(["reproduce", "--seeds", "3"])
+    # --kw, the old name of --set, is still read
+    assert main(["run", "--env", "ZoeFlat-v1", "--policy", "zero", "--kw", "episode.length=0.2"]) == 0

@@ -46,20 +46,28 @@ def demo_main(args: argparse.Namespace) -> int:
     return 0
 
 
-POLICY_NAMES = ("kinematic2d", "kinematic3d", "zero")
+# the controllers zoe run builds for the env's own control period; any other SPEC is loaded
+POLICY_NAMES = ("kinematic_2d", "kinematic_3d", "zero")
 
 
-def make_policy(name: str, env: object) -> object:
-    """Return the named built-in policy, set up for ``env``'s control period."""
+def make_policy(spec: str, env: object) -> object:
+    """Return the policy ``spec`` names for ``env``: a built-in controller (:data:`POLICY_NAMES`,
+    for the env's control period), or any submission spec, as ``zoe evaluate --policy`` takes it,
+    loaded in this process (``zoe run`` is the user's own run: no sandbox)."""
     from zoe_env.controllers import Kinematic2D, Kinematic3D
 
-    if name == "kinematic2d":
+    if spec == "kinematic_2d":
         return Kinematic2D.for_env(env)
-    if name == "kinematic3d":
+    if spec == "kinematic_3d":
         return Kinematic3D.for_env(env)
-    if name == "zero":
+    if spec == "zero":
         return _ZeroPolicy()
-    raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICY_NAMES)}")
+    from zoe_env.leaderboard.entries import entry_spec
+    from zoe_env.leaderboard.policy_host import load_policy
+    from zoe_env.leaderboard.submission import parse_submission
+
+    sub = parse_submission(entry_spec(spec))  # a clear ValueError for anything else
+    return load_policy(sub.spec, getattr(env, "track", "path_following"))
 
 
 class _ZeroPolicy:
@@ -80,21 +88,26 @@ class _ZeroPolicy:
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     """Add ``zoe run``'s options to ``p``."""
     p.add_argument("--env", default="ZoeRamp-v1", help="a registered env id (default ZoeRamp-v1)")
-    p.add_argument("--policy", default="kinematic3d", choices=POLICY_NAMES)
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument(
-        "--kw",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="env kwarg (GROUP.FIELD=VALUE), repeatable",
+        "--policy",
+        default="kinematic_3d",
+        metavar="SPEC",
+        help=f"{', '.join(POLICY_NAMES)} (default kinematic_3d), or any SPEC zoe evaluate --policy takes",
     )
+    p.add_argument("--seed", type=int, default=0)
+    set_argument(p, "env kwarg (GROUP.FIELD=VALUE), repeatable")
     p.add_argument("--video", metavar="PATH", help="render offscreen to PATH (.mp4 or .gif)")
     p.add_argument("--fps", type=float, default=10.0, help="video frames per second of sim time")
     p.add_argument("--width", type=int, default=480)
     p.add_argument("--height", type=int, default=360)
     p.add_argument("--log", metavar="MCAP", help="log the episode to an MCAP file (Foxglove)")
     foxglove_argument(p, "the episode, driven in real time")
+
+
+def set_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """Add ``--set KEY=VALUE`` (repeatable) to ``parser``; ``--kw``, its old name, still works."""
+    parser.add_argument("--set", dest="kw", action="append", default=[], metavar="KEY=VALUE", help=what)
+    parser.add_argument("--kw", dest="kw", action="append", help=argparse.SUPPRESS)
 
 
 def foxglove_argument(parser: argparse.ArgumentParser, what: str) -> None:
@@ -126,7 +139,12 @@ def run_main(args: argparse.Namespace) -> int:
         env: Any = gym.make(args.env, **kwargs)
     except (ValueError, TypeError, gym.error.Error) as err:
         raise SystemExit(f"zoe run: {err}") from None
-    policy = make_policy(args.policy, env.unwrapped)
+    try:
+        policy = make_policy(args.policy, env.unwrapped)
+    except (ValueError, OSError) as err:
+        hint = {"kinematic2d": "kinematic_2d", "kinematic3d": "kinematic_3d"}.get(args.policy)
+        named = f" (the entry's name is {hint})" if hint else ""
+        raise SystemExit(f"zoe run: --policy {args.policy!r}{named}: {err}") from None
     if args.log or args.foxglove is not None:
         from zoe_env.foxglove_view import FoxgloveRecorder
 

@@ -625,7 +625,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the reproduction's options to ``parser``."""
     parser.add_argument("--json", metavar="PATH", help="write the results as JSON")
     parser.add_argument("--plots", metavar="DIR", help="write the paper's figures as PNGs")
-    parser.add_argument("--seeds", type=int, help="terrain seeds for the random scenarios (default 10)")
+    parser.add_argument(
+        "--num-seeds", type=int, metavar="N", help="terrain seeds for the random scenarios (default 10)"
+    )
+    # --seeds is a seed range in every other command: refused here with the new name
+    parser.add_argument("--seeds", dest="old_seeds", help=argparse.SUPPRESS)
     parser.add_argument("--workers", type=int, help="processes (default: all cores)")
     parser.add_argument(
         "--scenarios", nargs="+", metavar="NAME", help=f"run only these (of {', '.join(SCENARIOS)})"
@@ -636,8 +640,12 @@ def main(args: argparse.Namespace | None = None) -> int:
     """Run the reproduction, print its table and checks; return 0 when every check holds."""
     if args is None:
         args = build_parser().parse_args()
+    if getattr(args, "old_seeds", None) is not None:
+        raise SystemExit(
+            "zoe reproduce: the number of terrain seeds is --num-seeds N (--seeds is a range elsewhere)"
+        )
     try:
-        episodes = run_all(args.seeds, args.workers, getattr(args, "scenarios", None))
+        episodes = run_all(args.num_seeds, args.workers, getattr(args, "scenarios", None))
     except ValueError as err:
         raise SystemExit(f"zoe reproduce: {err}") from None
     doc = summarise(episodes)

@@ -7,7 +7,7 @@ import signal
 from typing import TYPE_CHECKING, Any
 
 from zoe_env.config import parse_kwargs
-from zoe_env.drive import foxglove_argument
+from zoe_env.drive import foxglove_argument, set_argument
 
 if TYPE_CHECKING:
     from zoe_env.hardware.emulator import RoverEmulator
@@ -32,7 +32,7 @@ def add_emulate_arguments(emu: argparse.ArgumentParser) -> None:
         metavar="NAME[/CASE]",
         help="a stratum of the default suite (heading-v1): its first case's env id and kwargs, or CASE's",
     )
-    emu.add_argument("--kw", action="append", default=[], metavar="KEY=VALUE", help="env kwarg, repeatable")
+    set_argument(emu, "env kwarg (GROUP.FIELD=VALUE), repeatable")
     emu.add_argument("--realtime", action="store_true", help="run at the control rate (default: lockstep)")
     emu.add_argument(
         "--key-file", help="the shared key: hex or base64 text, >= 16 bytes (zoe keygen; enables HMAC)"

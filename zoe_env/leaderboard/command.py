@@ -31,7 +31,8 @@ def add_leaderboard_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="SPEC",
-        help="a submission (file.py, module, or sb3:ALGO:model.zip); default: the shipped entries",
+        help="an entry: a policy SPEC as zoe evaluate --policy takes (a baseline's name, file.py, module, "
+        "sb3:ALGO:model.zip, residual:DIR), repeatable; default: the shipped entries",
     )
     p.add_argument("--all", action="store_true", help="add the ablations and the heading loop to the entries")
     p.add_argument(
@@ -50,8 +51,13 @@ def add_leaderboard_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     """Add ``zoe evaluate``'s options to ``p``."""
-    p.add_argument("--policy", required=True, metavar="SPEC", help="file.py, module, or sb3:ALGO:model.zip")
-    p.add_argument("--stratum", help="a stratum of the suite")
+    p.add_argument(
+        "--policy",
+        required=True,
+        metavar="SPEC",
+        help="a baseline's name (kinematic_3d), file.py, module, sb3:ALGO:model.zip or residual:DIR",
+    )
+    p.add_argument("--stratum", metavar="NAME", help="a stratum of the suite")
     p.add_argument("--scenario", dest="stratum_alias", help=argparse.SUPPRESS)  # heading-v0's word
     p.add_argument("--track", help="the track to score (default: every track the entry runs on)")
     p.add_argument("--seeds", required=True, metavar="A-B", help="seed range, inclusive (or one seed)")
@@ -137,7 +143,7 @@ def leaderboard_main(args: argparse.Namespace) -> int:
     from zoe_env.leaderboard import report as rep
     from zoe_env.leaderboard import sandbox
     from zoe_env.leaderboard.audit import plan_audit
-    from zoe_env.leaderboard.entries import default_specs, is_baseline
+    from zoe_env.leaderboard.entries import default_specs, entry_spec, is_baseline
     from zoe_env.leaderboard.runner import Limits, evaluate, plan, progress_bar
     from zoe_env.leaderboard.store import Store
     from zoe_env.leaderboard.submission import parse_submission
@@ -149,7 +155,7 @@ def leaderboard_main(args: argparse.Namespace) -> int:
         require_matplotlib("--html and --plots")
     try:
         suite = load_suite(args.suite)
-        specs = args.entry or default_specs(args.all)
+        specs = [entry_spec(s) for s in args.entry] or default_specs(args.all)
         if args.quick and not args.entry:
             specs = [s for s in specs if s.endswith(("kinematic_2d.py", "kinematic_3d.py"))]
         subs = [parse_submission(s) for s in specs]
@@ -252,6 +258,7 @@ def _seed_range(text: str) -> list[int]:
 def evaluate_main(args: argparse.Namespace) -> int:
     """Score one submission on one stratum over any seeds; print each episode and the stratum's score."""
     from zoe_env.leaderboard import scoring
+    from zoe_env.leaderboard.entries import entry_spec
     from zoe_env.leaderboard.runner import Limits, evaluate, plan, progress_bar
     from zoe_env.leaderboard.store import Store
     from zoe_env.leaderboard.submission import parse_submission
@@ -262,7 +269,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
         raise SystemExit("zoe evaluate: --stratum is required")
     try:
         suite = load_suite(args.suite)
-        sub = parse_submission(args.policy)
+        sub = parse_submission(entry_spec(args.policy))
     except ValueError as err:
         raise SystemExit(f"zoe: {err}") from None
     if stratum not in suite.strata:

@@ -36,6 +36,14 @@ def is_baseline(spec: str) -> bool:
     return path.suffix == ".py" and path.resolve().parent == baselines_dir().resolve() and path.stem in ALL
 
 
+def entry_spec(spec: str) -> str:
+    """Return the submission spec ``spec`` names: a shipped baseline's file for its entry name
+    (``kinematic_3d``), anything else as it is (file.py, module, sb3:..., residual:...)."""
+    if spec in ALL:
+        return str(baselines_dir() / f"{spec}.py")
+    return spec
+
+
 def default_specs(everything: bool = False) -> list[str]:
     """Return the submission specs of the default entries (``everything``: the --all set too)."""
     folder = baselines_dir()
