@@ -147,3 +147,81 @@ def test_a_screenshot_of_the_page_is_not_blank(page, tmp_path):
     assert pixels.shape[0] >= 1000 and pixels.shape[1] >= 1000
     assert float(np.std(pixels[..., :3])) > 0.05  # text, tables and plots, not one colour
     assert (pixels[..., :3].mean(axis=2) < 0.5).mean() > 0.01  # some of it is dark: the text
+
+
+# measured in the page itself once it is laid out, and written into it for --dump-dom to read
+_LAYOUT_PROBE = """<script>
+window.addEventListener("load", () => {
+  const width = document.documentElement.clientWidth;
+  const boxes = [...document.querySelectorAll("table, img")].map((el) => {
+    const r = el.getBoundingClientRect();
+    return {id: el.id || el.alt || el.tagName, left: r.left, right: r.right, w: r.width, h: r.height};
+  });
+  const top = window.parent.document;  // the page itself, or the frame that holds it at a phone's width
+  const out = top.createElement("pre");
+  out.id = "layout-probe";
+  out.textContent = JSON.stringify({width, scroll: document.documentElement.scrollWidth, boxes});
+  top.body.appendChild(out);
+});
+</script>"""
+# headless Chromium's window is at least 500 px wide: a phone's width is a frame of the page
+_FRAME = (
+    '<!DOCTYPE html><html><body style="margin:0"><iframe style="width:{width}px;height:900px;border:0" '
+    'srcdoc="{page}"></iframe></body></html>'
+)
+
+
+@pytest.mark.parametrize("width", [1280, 375])  # a desktop, and a phone's CSS width
+def test_the_page_fits_a_desktop_and_a_phone_without_sideways_scrolling(page, tmp_path, width):
+    _, path = page
+    import html as _html
+    import re
+
+    probed = tmp_path / "probed.html"
+    text = path.read_text().replace("</body>", _LAYOUT_PROBE + "</body>")
+    if width < 500:
+        text = _FRAME.format(width=width, page=_html.escape(text, quote=True))
+    probed.write_text(text)
+    dom = subprocess.run(
+        [
+            _chromium(),
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={tmp_path / 'profile'}",
+            f"--window-size={width},900",
+            "--virtual-time-budget=5000",
+            "--dump-dom",
+            probed.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout
+    found = re.search(r'<pre id="layout-probe">(.*?)</pre>', dom, re.S)
+    assert found, "the layout probe did not run"
+    layout = json.loads(_html.unescape(found.group(1)))
+    assert layout["width"] <= width
+    assert layout["scroll"] <= layout["width"], layout["scroll"]  # no sideways scrolling of the page
+    tables = [b for b in layout["boxes"] if b["id"].startswith(("rank-", "strata-", "pairs-"))]
+    assert tables and len(layout["boxes"]) >= len(tables)
+    for box in layout["boxes"]:  # every table and chart is on the page, inside its width
+        assert box["w"] > 0 and box["h"] > 0, box
+        assert box["left"] >= 0 and box["right"] <= layout["width"] + 0.5, box
+    shot = tmp_path / f"board-{width}.png"
+    subprocess.run(
+        [
+            _chromium(),
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={tmp_path / 'profile2'}",
+            f"--screenshot={shot}",
+            f"--window-size={max(width, 500)},900",
+            probed.as_uri(),
+        ],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
+    from matplotlib import image
+
+    pixels = image.imread(str(shot))[:, :width, :3]  # the page's own width
+    assert float(np.std(pixels)) > 0.05 and (pixels.mean(axis=2) < 0.5).mean() > 0.005  # text, drawn

@@ -18,9 +18,11 @@ from zoe_env.leaderboard.report import QUICK_BANNER, sandbox_line
 __all__ = ["to_html", "write_html"]
 
 _STYLE = """
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; padding: 0 1em; color: #222; }
 h1 { font-size: 1.6em; } h2 { margin-top: 2em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.92em; }
+/* a wide table scrolls inside its own box: the page never scrolls sideways, even on a phone */
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.92em; display: block; max-width: 100%;
+  overflow-x: auto; }
 th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }
 th:first-child, td:first-child, td.name { text-align: left; }
 tr.group-1 td { background: #eef6ee; }
@@ -174,6 +176,7 @@ def to_html(report: dict[str, Any], images: dict[str, str] | None = None) -> str
         body.append("</tbody></table>")
     return (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>"
         f"<title>zoe_env leaderboard {html.escape(report['version'])}</title><style>{_STYLE}</style></head>"
         f"<body>{''.join(body)}</body></html>\n"
     )
