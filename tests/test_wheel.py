@@ -84,7 +84,7 @@ def test_the_installed_package_is_the_wheels_not_the_checkouts(installed):
 def test_every_command_runs_from_the_wheel(installed):
     _, work = installed
     done = _zoe(installed, "leaderboard", "--quick", "--db", "q.db", "--workers", "2")
-    assert done.returncode == 0 and "no ranking" in done.stdout, done.stderr[-3000:]
+    assert done.returncode == 0 and "claims no rank" in done.stdout, done.stderr[-3000:]
     baseline = _python(installed, "import zoe_env.leaderboard.entries as e; print(e.baselines_dir())").strip()
     done = _zoe(
         installed, "evaluate", "--policy", f"{baseline}/kinematic_3d.py", "--stratum", "ramp",
@@ -97,6 +97,11 @@ def test_every_command_runs_from_the_wheel(installed):
         "--eval-episodes", "1", "--no-progress-bar",
     )  # fmt: skip
     assert done.returncode == 0 and (work / "agent" / "residual.toml").is_file(), done.stderr[-3000:]
+    done = _zoe(installed, "train", "--print-conf", "sac_path_following")  # the wheel's own file
+    assert done.returncode == 0 and str(installed[0].parent) in done.stdout, done.stderr
+    assert Path(done.stdout.strip()).is_file()
+    done = _zoe(installed, "run", "--env", "ZoeFlat-v1", "--policy", "heading_pi", "--set", "episode.length=1")
+    assert done.returncode == 0, done.stderr[-3000:]
     done = _zoe(installed, "bench", "--quick", "--json", "b.json")
     assert done.returncode == 0 and "floors:" in done.stdout, done.stderr[-3000:]
     done = _zoe(installed, "reproduce", "--scenarios", "flat", "--workers", "1")
