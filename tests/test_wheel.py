@@ -100,7 +100,8 @@ def test_every_command_runs_from_the_wheel(installed):
     done = _zoe(installed, "train", "--print-conf", "sac_path_following")  # the wheel's own file
     assert done.returncode == 0 and str(installed[0].parent) in done.stdout, done.stderr
     assert Path(done.stdout.strip()).is_file()
-    done = _zoe(installed, "run", "--env", "ZoeFlat-v1", "--policy", "heading_pi", "--set", "episode.length=1")
+    run = ("run", "--env", "ZoeFlat-v1", "--policy", "heading_pi", "--set", "episode.length=1")
+    done = _zoe(installed, *run)  # a baseline by its entry name, from an empty folder
     assert done.returncode == 0, done.stderr[-3000:]
     done = _zoe(installed, "bench", "--quick", "--json", "b.json")
     assert done.returncode == 0 and "floors:" in done.stdout, done.stderr[-3000:]
