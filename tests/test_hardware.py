@@ -939,6 +939,7 @@ def test_zoe_emulate_stopped_by_a_signal_leaves_a_complete_log_in_simulated_time
         for _ in range(10):
             env.step(np.full(4, 0.4, dtype=np.float32))
         env.close()
+        time.sleep(0.5)  # the emulator handles the close's zero command before the signal
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=30)
     finally:

@@ -422,15 +422,26 @@ def test_a_handshake_refused_busy_or_recorded_long_ago_opens_nothing_when_replay
     assert rover.session.id == first.session.id
 
 
-def test_a_key_holder_cannot_ratchet_the_learned_clock_ahead():
-    """Stamps a little ahead, twice: the first is within max_age of where the session started,
-    the second is not, however the estimate moved."""
+def test_a_stamp_far_ahead_is_refused_and_a_clock_that_really_moved_is_learned_again():
+    """One datagram stamped far ahead acts on nothing; a sender whose datagrams keep arriving that
+    much earlier than predicted (its clock, or its path, changed) is learned again after a few."""
+    from zoe_env.hardware.protocol import RELEARN_AFTER
+
     host, rover = _pair_at(KEY, 10.0)
     sid, key = host.session.id, host.session.send_key
-    ahead = encode(MsgType.HOLD, Direction.HOST_TO_ROVER, sid, 2, 10.1 + 0.49, None, key)
-    assert rover.accept(ahead, 10.1) is not None
-    further = encode(MsgType.HOLD, Direction.HOST_TO_ROVER, sid, 3, 10.1 + 0.98, None, key)
-    assert rover.accept(further, 10.1) is None and rover.last_refusal == "future"
+
+    def hold(counter: int, stamp: float) -> bytes:
+        return encode(MsgType.HOLD, Direction.HOST_TO_ROVER, sid, counter, stamp, None, key)
+
+    assert rover.accept(hold(2, 10.1 + 5.0), 10.1) is None and rover.last_refusal == "future"
+    assert rover.accept(hold(3, 10.15), 10.15) is not None  # the honest clock goes on
+    for k in range(RELEARN_AFTER - 1):  # the sender's clock jumps 5 s for good
+        assert rover.accept(hold(4 + k, 10.2 + 5.0 + k * 0.05), 10.2 + k * 0.05) is None
+        assert rover.last_refusal == "future"
+    n = 4 + RELEARN_AFTER - 1
+    assert rover.accept(hold(n, 10.3 + 5.0), 10.3) is not None  # learned again
+    assert rover.accept(hold(n + 1, 10.35 + 5.0), 10.35) is not None
+    assert rover.accept(hold(n + 2, 10.4), 10.4) is None and rover.last_refusal == "stale"  # the old clock
     # and a HELLO copy claiming a fast path does not move the handshake's clock either
     other, rover2 = LinkEnd("host", KEY), LinkEnd("rover", KEY)
     hello = other.hello(20.0)
@@ -441,6 +452,20 @@ def test_a_key_holder_cannot_ratchet_the_learned_clock_ahead():
     assert rover2.accept(forged, 20.0) is not None  # a copy stamped far ahead: answered, not believed
     assert other.accept(rover2.reply, 20.0) is not None
     assert rover2.accept(other.seal(MsgType.RESET, 20.1, 0), 20.1) is not None
+
+
+def test_a_welcome_held_up_a_second_costs_a_few_states_not_the_session():
+    """The host learns the rover's clock from the WELCOME; one held up a second (a radio waking)
+    makes the fast states after it look early until the host learns again."""
+    from zoe_env.hardware.protocol import RELEARN_AFTER
+
+    host, rover = LinkEnd("host", KEY), LinkEnd("rover", KEY)
+    assert rover.accept(host.hello(0.0), 0.0) is not None
+    assert host.accept(rover.reply, 1.0) is not None  # sent at 0.0, received a second later
+    assert rover.accept(host.seal(MsgType.RESET, 1.0, 0), 1.0) is not None
+    got = [host.accept(rover.seal(MsgType.STATE, 1.0 + 0.05 * k, STATE), 1.0 + 0.05 * k) for k in range(10)]
+    assert [m is None for m in got] == [True] * (RELEARN_AFTER - 1) + [False] * (11 - RELEARN_AFTER)
+    assert host.counts["future"] == RELEARN_AFTER - 1
 
 
 def _pair_at(key: bytes | None, t: float) -> tuple[LinkEnd, LinkEnd]:

@@ -82,6 +82,11 @@ HANDSHAKE_EPOCH = 30.0
 # rover: another host's HELLO is answered. Assumed: eight watchdog timeouts, so the wheels have
 # long stopped (in realtime) and a host that only stalls for a second keeps its rover.
 SESSION_IDLE = 2.0
+# A sender whose datagrams arrive more than max_age earlier than its clock offset predicts is
+# refused (``future``) until this many in a row do: then its offset is learned again. One datagram
+# stamped far ahead acts on nothing; a path or clock that really changed (a first datagram held up
+# by a radio waking, say) costs a few datagrams, not the session.
+RELEARN_AFTER = 3
 
 
 class MsgType(IntEnum):
@@ -489,7 +494,7 @@ class LinkEnd:
         self._sealed: tuple[MsgType, Body] | None = None
         self._last = -1
         self._offset: float | None = None
-        self._base: float | None = None  # the offset the session started from
+        self._ahead = 0  # datagrams in a row refused as ``future``
 
     # -- sessions ----------------------------------------------------------------
 
@@ -557,7 +562,7 @@ class LinkEnd:
     def _switch(self, session: _Session, offset: float | None) -> None:
         self.session = session
         self._counter, self._last, self._offset, self._sealed = 0, -1, offset, None
-        self._base = offset
+        self._ahead = 0
         self.released = False
 
     # -- datagrams -------------------------------------------------------------------
@@ -653,9 +658,12 @@ class LinkEnd:
         if counter > max(last, 0) + MAX_COUNTER_GAP:
             raise ProtocolError("counter_jump", f"{counter} after {last}")
         offset = now - stamp
-        start = self._base if session is self.session else base
-        if start is not None and offset < start - self.max_age:  # against where the session
-            raise ProtocolError("future", f"{start - offset:.3f} s ahead of the sender's clock")
+        if base is not None and offset < base - self.max_age:
+            self._ahead += 1
+            if self._ahead < RELEARN_AFTER:
+                raise ProtocolError("future", f"{base - offset:.3f} s ahead of the sender's clock")
+            base = None  # that many in a row: the sender's clock or path moved; learn it again
+        self._ahead = 0
         if base is not None and offset - base > self.max_age:
             raise ProtocolError("stale")
         if session is not self.session:  # the first valid datagram of a pending session: take it
@@ -667,7 +675,7 @@ class LinkEnd:
                 raise ProtocolError("busy", "another host's session is live")
             self._switch(session, base)
         self._last = counter
-        if self._offset is None or offset < self._offset:
+        if base is None or self._offset is None or offset < self._offset:
             self._offset = offset
         if self.role == "rover":
             self._heard = now
