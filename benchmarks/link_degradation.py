@@ -53,15 +53,12 @@ NETWORK = [(rtt, loss) for rtt in (0, 60, 120, 250, 500) for loss in (0.0, 0.1, 
 SESSIONS = 5  # sessions opened one after another per network row
 
 
-def drive(delay_ms: float, loss: float, stall: int) -> dict[str, Any]:
-    """Return the figures of one ramp crossing."""
-    emu = RoverEmulator(env_id="ZoeRamp-v1", faults=Faults(delay_ms=delay_ms, loss=loss, seed=1))
-    threading.Thread(target=emu.serve, kwargs={"duration": 900}, daemon=True).start()
-    env = ZoeHardwareEnv(f"udp://127.0.0.1:{emu.address[1]}", link_timeout=2.0)
+def _cross(env: ZoeHardwareEnv, stall: int = 0) -> tuple[int, int, float, dict[str, Any]]:
+    """Drive one crossing with Kinematic3D (``stall`` HOLD ticks at :data:`STALL_AT`); return the
+    steps, the holds, the seconds they took after the reset, and the last step's info."""
     policy = Kinematic3D.for_env(env)
     obs, _ = env.reset(seed=0)
-    yaw0 = emu.backend.last.truth.yaw
-    steps, holds, first = 0, 0, True
+    steps, holds, first, start = 0, 0, True, time.monotonic()
     while True:
         if steps == STALL_AT:
             for _ in range(stall):
@@ -72,16 +69,23 @@ def drive(delay_ms: float, loss: float, stall: int) -> dict[str, Any]:
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         if terminated or truncated:
-            break
+            return steps, holds, time.monotonic() - start, info
+
+
+def drive(delay_ms: float, loss: float, stall: int) -> dict[str, Any]:
+    """Return the figures of one ramp crossing."""
+    emu = RoverEmulator(env_id="ZoeRamp-v1", faults=Faults(delay_ms=delay_ms, loss=loss, seed=1))
+    threading.Thread(target=emu.serve, kwargs={"duration": 900}, daemon=True).start()
+    env = ZoeHardwareEnv(f"udp://127.0.0.1:{emu.address[1]}", link_timeout=2.0)
+    steps, holds, _, info = _cross(env, stall)
     env.close()
     emu.shutdown()
-    true_yaw = emu.backend.last.truth.yaw - yaw0
     return {
         "delay_ms": delay_ms,
         "loss": loss,
         "stall_ticks": stall,
         "final_heading_error_deg": math.degrees(info["heading_error"]),
-        "final_true_heading_error_deg": math.degrees(math.atan2(math.sin(true_yaw), math.cos(true_yaw))),
+        "final_true_heading_error_deg": _true_heading_deg(emu),
         "failure": info["failure"],
         "steps": steps,
         "holds": holds,
@@ -113,17 +117,7 @@ def network(rtt_ms: float, loss: float) -> dict[str, Any]:
             pass
         env.close()
     env = ZoeHardwareEnv(address)
-    policy = Kinematic3D.for_env(env)
-    obs, _ = env.reset(seed=0)
-    steps, first, wall = 0, True, time.monotonic()
-    while True:
-        action, _ = policy.predict(obs, episode_start=np.array([first]))
-        first = False
-        obs, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        if terminated or truncated:
-            break
-    wall = time.monotonic() - wall
+    steps, _, wall, info = _cross(env)
     true_deg = _true_heading_deg(emu)  # where the crossing ended, before the rover stops
     env.close()
     emu.shutdown()

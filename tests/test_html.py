@@ -40,6 +40,17 @@ def _chromium() -> str:
     return found
 
 
+def _render(profile: Path, page: Path, *flags: str) -> str:
+    """Run headless Chromium on ``page`` with ``flags`` (its own profile folder); return its stdout."""
+    return subprocess.run(
+        [_chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *flags, page.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout
+
+
 class _Tables(HTMLParser):
     """Collect every table with an id: its rows, each a list of (text, data-value) cells."""
 
@@ -91,19 +102,7 @@ def page(tmp_path_factory):
 def test_the_rendered_tables_are_the_reports(page, tmp_path):
     report, path = page
     assert "http" not in path.read_text().replace("http-equiv", "")  # nothing to fetch: self-contained
-    dom = subprocess.run(
-        [
-            _chromium(),
-            *CHROMIUM_FLAGS,
-            f"--user-data-dir={tmp_path / 'profile'}",
-            "--dump-dom",
-            path.as_uri(),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=True,
-    ).stdout
+    dom = _render(tmp_path / "profile", path, "--dump-dom")
     parser = _Tables()
     parser.feed(dom)
     for track, t in report["tracks"].items():
@@ -128,19 +127,7 @@ def test_the_rendered_tables_are_the_reports(page, tmp_path):
 def test_a_screenshot_of_the_page_is_not_blank(page, tmp_path):
     _, path = page
     shot = tmp_path / "board.png"
-    subprocess.run(
-        [
-            _chromium(),
-            *CHROMIUM_FLAGS,
-            f"--user-data-dir={tmp_path / 'profile'}",
-            f"--screenshot={shot}",
-            "--window-size=1200,1600",
-            path.as_uri(),
-        ],
-        capture_output=True,
-        timeout=120,
-        check=True,
-    )
+    _render(tmp_path / "profile", path, f"--screenshot={shot}", "--window-size=1200,1600")
     from matplotlib import image
 
     pixels = image.imread(str(shot))
@@ -182,21 +169,8 @@ def test_the_page_fits_a_desktop_and_a_phone_without_sideways_scrolling(page, tm
     if width < 500:
         text = _FRAME.format(width=width, page=_html.escape(text, quote=True))
     probed.write_text(text)
-    dom = subprocess.run(
-        [
-            _chromium(),
-            *CHROMIUM_FLAGS,
-            f"--user-data-dir={tmp_path / 'profile'}",
-            f"--window-size={width},900",
-            "--virtual-time-budget=5000",
-            "--dump-dom",
-            probed.as_uri(),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=True,
-    ).stdout
+    flags = (f"--window-size={width},900", "--virtual-time-budget=5000", "--dump-dom")
+    dom = _render(tmp_path / "profile", probed, *flags)
     found = re.search(r'<pre id="layout-probe">(.*?)</pre>', dom, re.S)
     assert found, "the layout probe did not run"
     layout = json.loads(_html.unescape(found.group(1)))
@@ -208,19 +182,7 @@ def test_the_page_fits_a_desktop_and_a_phone_without_sideways_scrolling(page, tm
         assert box["w"] > 0 and box["h"] > 0, box
         assert box["left"] >= 0 and box["right"] <= layout["width"] + 0.5, box
     shot = tmp_path / f"board-{width}.png"
-    subprocess.run(
-        [
-            _chromium(),
-            *CHROMIUM_FLAGS,
-            f"--user-data-dir={tmp_path / 'profile2'}",
-            f"--screenshot={shot}",
-            f"--window-size={max(width, 500)},900",
-            probed.as_uri(),
-        ],
-        capture_output=True,
-        timeout=120,
-        check=True,
-    )
+    _render(tmp_path / "profile2", probed, f"--screenshot={shot}", f"--window-size={max(width, 500)},900")
     from matplotlib import image
 
     pixels = image.imread(str(shot))[:, :width, :3]  # the page's own width

@@ -259,6 +259,13 @@ class RoverView:
             log_time=self.now_ns(),
         )
 
+    @staticmethod
+    def _truth(channel: Any) -> Any:
+        """Return a truth channel; a view made without ``truth=True`` (a rover's) has none."""
+        if channel is None:
+            raise RuntimeError("this view has no truth channels: RoverView(truth=True) is a simulation's")
+        return channel
+
     def pose(self, state: RoverState) -> None:
         """Publish the rover's pose estimate (``odom`` -> ``rover``; the estimate has no height)."""
         self._transform(
@@ -271,15 +278,11 @@ class RoverView:
 
     def true_pose(self, position: Sequence[float], rotation: Sequence[float]) -> None:
         """Publish the true pose (``map`` -> ``rover_true``): the chassis origin and its rotation matrix."""
-        if self.true_pose_channel is None:
-            raise RuntimeError("this view has no truth channels: RoverView(truth=True) is a simulation's")
-        self._transform(self.true_pose_channel, "map", "rover_true", position, rotation)
+        self._transform(self._truth(self.true_pose_channel), "map", "rover_true", position, rotation)
 
     def odometry_frame(self, x: float, y: float, z: float, yaw: float) -> None:
         """Publish where the odometry frame lies in the map (``map`` -> ``odom``)."""
-        if self.odom_channel is None:
-            raise RuntimeError("this view has no truth channels: RoverView(truth=True) is a simulation's")
-        self._transform(self.odom_channel, "map", "odom", (x, y, z), _attitude(0.0, 0.0, yaw))
+        self._transform(self._truth(self.odom_channel), "map", "odom", (x, y, z), _attitude(0.0, 0.0, yaw))
 
     def _entity(self, frame: str, entity_id: str, **primitives: Any) -> Any:
         m = self._messages

@@ -170,7 +170,8 @@ def load_key(path: str | Path) -> bytes:
     compact = "".join(text.split())
     if not compact:
         raise ValueError(f"key file {path} is empty; {_KEY_HELP}")
-    if _is_hex(compact) and len(compact) % 2 == 0:
+    as_base64 = not (_is_hex(compact) and len(compact) % 2 == 0)
+    if not as_base64:
         key = bytes.fromhex(compact)
     elif compact.isalpha():
         raise ValueError(f"key file {path}: letters only, a passphrase, not a key; {_KEY_HELP}")
@@ -190,7 +191,6 @@ def load_key(path: str | Path) -> bytes:
             f"key file {path}: a key of {len(key)} bytes ({len(set(key))} distinct byte values) with a "
             f"pattern is not random (all zero, a repeated block, or a counting sequence); {_KEY_HELP}"
         )
-    as_base64 = not (_is_hex(compact) and len(compact) % 2 == 0)
     if as_base64 and not (any(c.isupper() for c in compact) and any(c.islower() for c in compact)):
         raise ValueError(
             f"key file {path}: base64 without both upper- and lower-case letters reads as a "
