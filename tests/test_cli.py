@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -144,6 +145,10 @@ SAME_FLAG = {  # flag -> what it is everywhere (metavar, type name or None)
     "--workers": (None, "int"),
     "--env": (None, None),
     "--stratum": ("NAME", None),  # emulate also takes NAME/CASE: one case of the same stratum
+    "-q": (None, None),  # a count everywhere: -q notes off, -qq warnings off
+    "--quiet": (None, None),
+    "-v": (None, None),
+    "--verbose": (None, None),
 }
 ALSO = {("--stratum", "emulate"): ("NAME[/CASE]", None)}
 
@@ -179,6 +184,8 @@ def test_every_flag_two_subcommands_share_means_the_same_in_both():
             assert (action.metavar, kind) == expected, (flag, name, action.metavar, kind)
             assert action.choices is None, (flag, name)  # a SPEC everywhere, not a list here
     assert "--kw" not in _flags()  # the old name of --set: hidden, still read
+    commands = {name for name, _ in _flags()["--help"]}
+    assert {name for name, _ in _flags()["-q"]} == {name for name, _ in _flags()["-v"]} == commands
 
 
 def test_the_old_names_say_their_new_ones():
@@ -186,3 +193,66 @@ def test_the_old_names_say_their_new_ones():
         main(["reproduce", "--seeds", "3"])
     # --kw, the old name of --set, is still read
     assert main(["run", "--env", "ZoeFlat-v1", "--policy", "zero", "--kw", "episode.length=0.2"]) == 0
+
+
+def test_the_library_logs_and_only_the_command_line_shows_it():
+    """Importing zoe_env configures no logging; ``zoe`` routes the ``zoe_env`` logger to stderr at
+    the level -q/-v name, and the same flags read before or after the subcommand."""
+    import logging
+
+    code = (
+        "import logging, zoe_env, zoe_env.leaderboard.runner, zoe_env.hardware.env\n"
+        "print([type(h).__name__ for h in logging.getLogger('zoe_env').handlers],"
+        " logging.getLogger().handlers)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.split("] ")[0] + "]" == "['NullHandler']" and done.stdout.strip().endswith("[]")
+    logger = logging.getLogger("zoe_env")
+    try:
+        for argv, level in (
+            (["demo"], logging.INFO),
+            (["-q", "demo"], logging.WARNING),
+            (["demo", "-qq"], logging.ERROR),
+            (["demo", "-v"], logging.DEBUG),
+        ):
+            assert main(argv) == 0
+            cli_handlers = [h for h in logger.handlers if getattr(h, "zoe_cli", False)]
+            assert logger.level == level and len(cli_handlers) == 1, (argv, logger.level)
+    finally:
+        for h in [h for h in logger.handlers if getattr(h, "zoe_cli", False)]:
+            logger.removeHandler(h)
+        logger.setLevel(logging.NOTSET)
+
+
+def _bar_run(capsys, steps: int, pause: float) -> str:
+    from zoe_env.leaderboard.runner import progress_bar
+
+    show = progress_bar("tasks")
+    show(0, steps, [])  # what evaluate() calls before its first task starts
+    for done in range(1, steps + 1):
+        time.sleep(pause)
+        show(done, steps, [])
+    return capsys.readouterr().err
+
+
+def test_the_progress_bar_rate_is_the_tasks_run_over_the_time_they_took(capsys):
+    """The bar's clock starts with the run, so its rate is tasks over seconds (once it started at
+    the first finished task and showed thousands of tasks a second)."""
+    import re
+
+    err = _bar_run(capsys, 3, 0.25)
+    rates = [float(r) for r in re.findall(r"([0-9.]+)task/s", err)]
+    assert rates and max(rates) <= 4.5, err  # 3 tasks in 0.75 s: 4 a second at most
+    assert "3/3" in err
+
+
+def test_zoe_q_hides_the_progress_bar(capsys):
+    import logging
+
+    logger = logging.getLogger("zoe_env")
+    try:
+        logger.setLevel(logging.WARNING)  # what zoe -q sets
+        assert "task" not in _bar_run(capsys, 2, 0.01)
+    finally:
+        logger.setLevel(logging.NOTSET)
+    assert "2/2" in _bar_run(capsys, 2, 0.01)

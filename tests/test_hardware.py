@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import logging
 import math
 import signal
 import subprocess
@@ -138,13 +139,19 @@ def test_zero_last_on_sigterm_and_sigint():
         assert "LAST ((0.0, 0.0, 0.0, 0.0), False)" in out, (sig, out)
 
 
-def test_link_loss_truncates_with_link_lost(emulator):
+def test_link_loss_truncates_with_link_lost(emulator, caplog):
+    caplog.set_level(logging.INFO, logger="zoe_env")
     env = ZoeHardwareEnv(_address(emulator), link_timeout=0.3)
     env.reset(seed=0)
     emulator.shutdown()  # the rover goes silent
     _, reward, terminated, truncated, info = env.step(np.zeros(4, dtype=np.float32))
     assert truncated and not terminated and info["failure"] == "link_lost" and math.isfinite(reward)
     env.close()
+    # the library says so through logging, under its own logger, for an application to route
+    said = [(r.name, r.levelno, r.getMessage()) for r in caplog.records]
+    assert ("zoe_env.hardware.env", logging.INFO) in {(n, lv) for n, lv, _ in said}  # the session opened
+    lost = [m for n, lv, m in said if n == "zoe_env.hardware.env" and lv == logging.WARNING]
+    assert lost and "link lost" in lost[0] and "0.3 s" in lost[0], said
 
 
 def _drive(address: str, key=None, seed: int = 0, **kwargs) -> tuple[float, dict]:

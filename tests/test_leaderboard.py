@@ -256,7 +256,11 @@ def _full_run(tmp_path, name, specs):
     store = Store(tmp_path / f"{name}.db")
     subs = [parse_submission(s) for s in specs]
     tasks = plan(subs, suite, store)
-    assert evaluate(tasks, store, workers=2) == len(tasks)
+    calls: list[tuple[int, int, int]] = []
+    shown = lambda done, total, rows: calls.append((done, total, len(rows)))  # noqa: E731
+    assert evaluate(tasks, store, workers=2, progress=shown) == len(tasks)
+    # the progress starts before the first task (its clock), then counts each task once
+    assert [c[:2] for c in calls] == [(k, len(tasks)) for k in range(len(tasks) + 1)] and calls[0][2] == 0
     assert plan(subs, suite, store) == []  # resumed: nothing left to do
     report = rep.build_report(suite, store.rows(suite.version), subs)
     store.close()

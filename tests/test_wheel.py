@@ -23,17 +23,61 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory) -> tuple[Path, Path]:
-    """Return (the fresh environment's bin folder, a working directory outside the checkout)."""
-    tmp = tmp_path_factory.mktemp("wheel")
+def wheel(tmp_path_factory) -> Path:
+    """Return the wheel built from this checkout."""
+    tmp = tmp_path_factory.mktemp("dist")
     build = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp / "dist"), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp), str(ROOT)],
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert build.returncode == 0, build.stderr[-3000:]
-    (wheel,) = (tmp / "dist").glob("zoe_env-*.whl")
+    (built,) = tmp.glob("zoe_env-*.whl")
+    return built
+
+
+def _base_site(wheel: Path, into: Path) -> list[str]:
+    """Link into ``into`` the top-level modules of the wheel's dependencies without its extras
+    (their dependencies' own extras followed as each one asks), from this environment; return
+    their names. A ``.pth`` pointing there is a base install of the wheel, with nothing downloaded."""
+    import email.parser
+    import importlib.metadata as md
+    import re
+    import zipfile
+
+    from packaging.requirements import Requirement
+
+    with zipfile.ZipFile(wheel) as zf:
+        meta = next(n for n in zf.namelist() if n.endswith(".dist-info/METADATA"))
+        text = zf.read(meta).decode()
+    wanted = [Requirement(r) for r in email.parser.Parser().parsestr(text).get_all("Requires-Dist") or []]
+    seen: dict[str, md.Distribution] = {}
+
+    def follow(req: Requirement, extras: set[str]) -> None:
+        if req.marker is not None and not any(req.marker.evaluate({"extra": e}) for e in extras | {""}):
+            return
+        key = re.sub(r"[-_.]+", "-", req.name).lower()
+        dist = md.distribution(req.name)  # a dependency missing here fails the test: say so
+        if key in seen:
+            return
+        seen[key] = dist
+        for r in dist.requires or []:
+            follow(Requirement(r), set(req.extras))
+
+    for req in wanted:
+        follow(req, set())
+    into.mkdir(parents=True)
+    for dist in seen.values():
+        for top in {Path(str(f)).parts[0] for f in dist.files or [] if not str(f).startswith("..")}:
+            source = Path(str(dist.locate_file(top)))
+            if source.exists() and not (into / top).exists():
+                (into / top).symlink_to(source)
+    return sorted(seen)
+
+
+def _venv(wheel: Path, tmp: Path, deps: list[str]) -> tuple[Path, Path]:
+    """Install ``wheel`` alone in a fresh venv under ``tmp`` that reads ``deps`` (site folders)."""
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     python = venv / "bin" / "python"
@@ -45,7 +89,7 @@ def installed(tmp_path_factory) -> tuple[Path, Path]:
     ).stdout.strip()
     # the dependencies, not zoe_env: an editable install's finder in there is a .pth of its own,
     # which a path listed in a .pth does not run
-    (Path(fresh_site) / "zoe_test_deps.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    (Path(fresh_site) / "zoe_test_deps.pth").write_text("\n".join(deps) + "\n")
     install = subprocess.run(
         [str(python), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)],
         capture_output=True,
@@ -56,6 +100,21 @@ def installed(tmp_path_factory) -> tuple[Path, Path]:
     work = tmp / "work"
     work.mkdir()
     return venv / "bin", work
+
+
+@pytest.fixture(scope="module")
+def installed(wheel, tmp_path_factory) -> tuple[Path, Path]:
+    """Return (the fresh environment's bin folder, a working directory outside the checkout)."""
+    return _venv(wheel, tmp_path_factory.mktemp("wheel"), site.getsitepackages())
+
+
+@pytest.fixture(scope="module")
+def base_installed(wheel, tmp_path_factory) -> tuple[Path, Path]:
+    """The same, with the wheel's base dependencies only: no extra (rl, viz, cluster, dev)."""
+    tmp = tmp_path_factory.mktemp("base")
+    names = _base_site(wheel, tmp / "site")
+    assert "mujoco" in names and not {"matplotlib", "torch", "ray", "foxglove-sdk"} & set(names), names
+    return _venv(wheel, tmp, [str(tmp / "site")])
 
 
 def _zoe(installed: tuple[Path, Path], *args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -109,3 +168,53 @@ def test_every_command_runs_from_the_wheel(installed):
     assert done.returncode == 0 and "[ok] flat" in done.stdout, done.stderr[-3000:]
     done = _zoe(installed, "emulate", "--port", "0", "--duration", "1")
     assert done.returncode == 0 and "zoe emulate: ZoeRamp-v1 on udp://127.0.0.1:" in done.stdout, done.stderr
+
+
+RUN = ("run", "--env", "ZoeFlat-v1", "--set", "episode.length=1")
+NEEDS_AN_EXTRA = [  # a command of the base install: one line naming the extra, before any work
+    (("train", "--out", "agent", "--timesteps", "10"), "rl"),
+    ((*RUN, "--video", "v.mp4"), "viz"),
+    ((*RUN, "--log", "v.mcap"), "viz"),
+    ((*RUN, "--foxglove", "0"), "viz"),
+    (("reproduce", "--scenarios", "flat", "--plots", "figures"), "viz"),
+    (("leaderboard", "--quick", "--html", "page.html"), "viz"),
+    (("leaderboard", "--quick", "--plots", "figures"), "viz"),
+    (("leaderboard", "--quick", "--ray", "auto"), "cluster"),
+    (
+        ("evaluate", "--policy", "kinematic_3d", "--stratum", "ramp", "--seeds", "1999990", "--ray", "auto"),
+        "cluster",
+    ),
+    (("emulate", "--port", "0", "--duration", "1", "--foxglove", "0"), "viz"),
+    (("emulate", "--port", "0", "--duration", "1", "--log", "e.mcap"), "viz"),
+    (("replay", "log.mcap"), "viz"),
+    (("bench", "--quick"), "rl"),  # SB3's vector env in its scaling study; --no-scaling runs
+]
+
+
+def test_the_base_install_runs_every_command_or_names_the_extra_it_needs(base_installed):
+    """No extra installed: the main job, the episodes, the emulator and the benchmarks run; every
+    flag that needs an extra stops at once with one line that names it (pip's own words)."""
+    extras = ("matplotlib", "torch", "yaml", "ray", "foxglove")
+    gone = _python(
+        base_installed, f"import importlib.util as u; print([m for m in {extras} if u.find_spec(m)])"
+    )
+    assert gone.strip() == "[]"  # truly a base install
+    for argv, extra in NEEDS_AN_EXTRA:
+        done = _zoe(base_installed, *argv, timeout=120)
+        lines = done.stderr.strip().splitlines()
+        assert done.returncode == 1 and len(lines) == 1 and f"zoe-env[{extra}]" in lines[0], (
+            argv,
+            done.stderr,
+        )
+        assert done.stdout == "", (argv, done.stdout)  # nothing ran first
+    for argv in (("demo",), RUN, ("keygen", "link.key"), ("emulate", "--port", "0", "--duration", "1")):
+        done = _zoe(base_installed, *argv)
+        assert done.returncode == 0, (argv, done.stderr[-3000:])
+    done = _zoe(base_installed, "train", "--print-conf", "sac")  # a path: no extra needed to find it
+    assert done.returncode == 0 and Path(done.stdout.strip()).is_file(), done.stderr
+    done = _zoe(base_installed, "reproduce", "--scenarios", "flat", "--workers", "1")
+    assert done.returncode == 0 and "[ok] flat" in done.stdout, done.stderr[-3000:]
+    done = _zoe(base_installed, "bench", "--quick", "--no-scaling", "--json", "b.json")
+    assert done.returncode == 0 and "floors:" in done.stdout, done.stderr[-3000:]
+    done = _zoe(base_installed, "leaderboard", "--quick", "--db", "q.db", "--workers", "2")  # the main job
+    assert done.returncode == 0 and "claims no rank" in done.stdout, done.stderr[-3000:]

@@ -6,7 +6,11 @@ the simulated environments load it when they are made.
 
 from __future__ import annotations
 
+import logging
 from importlib.metadata import PackageNotFoundError, version
+
+# a library logs and never configures: the ``zoe`` command line (or the application) adds handlers
+logging.getLogger("zoe_env").addHandler(logging.NullHandler())
 
 try:
     __version__ = version("zoe-env")

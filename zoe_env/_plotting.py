@@ -4,16 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-VIZ_EXTRA = "pip install 'zoe-env[viz]'"
-
-
-def require_matplotlib(what: str) -> None:
-    """Raise SystemExit naming the extra when matplotlib is missing: checked before any work."""
-    import importlib.util
-
-    if importlib.util.find_spec("matplotlib") is None:
-        raise SystemExit(f"zoe: {what} needs matplotlib, of the viz extra: {VIZ_EXTRA}")
-
 
 def pyplot() -> Any:
     """Return ``matplotlib.pyplot`` on the non-interactive Agg backend."""

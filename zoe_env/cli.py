@@ -7,6 +7,7 @@ A thin dispatcher: each subcommand's module owns its arguments (``add_*_argument
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Callable, Sequence
 from importlib import import_module
@@ -89,14 +90,50 @@ def _train(argv: list[str]) -> int:
     return 0
 
 
+def _verbosity() -> argparse.ArgumentParser:
+    """Return the parent parser of ``-q``/``-v``, read before or after the subcommand."""
+    p = argparse.ArgumentParser(add_help=False)
+    # SUPPRESS: a subcommand's parser does not reset what was given before its name
+    p.add_argument(
+        "-q", "--quiet", action="count", default=argparse.SUPPRESS,
+        help="say less: no progress bar or notes, only warnings and results (-qq: errors only)",
+    )  # fmt: skip
+    p.add_argument(
+        "-v", "--verbose", action="count", default=argparse.SUPPRESS,
+        help="say more: the library's debug messages, each with the module that logged it",
+    )  # fmt: skip
+    return p
+
+
+def configure_logging(verbosity: int) -> None:
+    """Send the ``zoe_env`` logger's records to stderr at the level ``verbosity`` names.
+
+    0 is INFO (notes and the progress bar), -1 WARNING, -2 or less ERROR, 1 or more DEBUG. The
+    library itself only logs (and adds a ``NullHandler``); the command line decides what shows.
+    """
+    logger = logging.getLogger("zoe_env")
+    for handler in [h for h in logger.handlers if getattr(h, "zoe_cli", False)]:
+        logger.removeHandler(handler)  # one handler however often main() runs in a process
+    handler = logging.StreamHandler(sys.stderr)
+    handler.zoe_cli = True  # type: ignore[attr-defined]
+    fmt = "%(levelname)s %(name)s: %(message)s" if verbosity > 0 else "zoe: %(message)s"
+    handler.setFormatter(logging.Formatter(fmt))
+    logger.addHandler(handler)
+    levels = {-2: logging.ERROR, -1: logging.WARNING, 0: logging.INFO}
+    logger.setLevel(logging.DEBUG if verbosity > 0 else levels[max(-2, verbosity)])
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``zoe`` command."""
-    parser = argparse.ArgumentParser(prog="zoe", description="zoe_env: the Zoë passive-steering benchmark")
+    common = _verbosity()
+    parser = argparse.ArgumentParser(
+        prog="zoe", description="zoe_env: the Zoë passive-steering benchmark", parents=[common]
+    )
     parser.add_argument("--version", action="version", version=f"zoe-env {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (text, module_name, prefix) in COMMANDS.items():
         module = import_module(module_name)
-        p = sub.add_parser(name, help=text)
+        p = sub.add_parser(name, help=text, parents=[common])
         getattr(module, f"add_{prefix}_arguments" if prefix else "add_arguments")(p)
         p.set_defaults(func=getattr(module, f"{prefix}_main" if prefix else "main"))
     for name, text in PASSTHROUGH.items():
@@ -115,6 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return passthrough[argv[0]](argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure_logging(getattr(args, "verbose", 0) - getattr(args, "quiet", 0))
     if args.command is None:
         parser.print_help()
         return 0

@@ -127,6 +127,7 @@ def run_main(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     import zoe_env  # noqa: F401  (registers the ids)
+    from zoe_env._extras import require
     from zoe_env.rollout import run_episode
 
     try:
@@ -134,7 +135,12 @@ def run_main(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise SystemExit(f"zoe: {err}") from None
     if args.video:
+        require(
+            "viz", "--video", "imageio", *(("imageio_ffmpeg",) if not args.video.endswith(".gif") else ())
+        )
         kwargs.update(render_mode="rgb_array", width=args.width, height=args.height)
+    if args.log or args.foxglove is not None:
+        require("viz", "--log" if args.log else "--foxglove", "foxglove")
     try:
         env: Any = gym.make(args.env, **kwargs)
     except (ValueError, TypeError, gym.error.Error) as err:
@@ -180,10 +186,8 @@ def run_main(args: argparse.Namespace) -> int:
 
 
 def _write_video(path: str, frames: Sequence[Any], fps: float) -> None:
-    try:
-        import imageio.v2 as imageio
-    except ImportError:
-        raise SystemExit("zoe: --video needs the viz extra: pip install 'zoe-env[viz]'") from None
+    import imageio.v2 as imageio  # checked by run_main before the episode
+
     if path.endswith(".gif"):
         imageio.mimsave(path, list(frames), duration=1.0 / fps, loop=0)
     else:

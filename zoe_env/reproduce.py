@@ -644,6 +644,10 @@ def main(args: argparse.Namespace | None = None) -> int:
         raise SystemExit(
             "zoe reproduce: the number of terrain seeds is --num-seeds N (--seeds is a range elsewhere)"
         )
+    if args.plots:  # before the episodes, not after them
+        from zoe_env._extras import require
+
+        require("viz", "--plots", "matplotlib")
     try:
         episodes = run_all(args.num_seeds, args.workers, getattr(args, "scenarios", None))
     except ValueError as err:

@@ -166,8 +166,12 @@ def emulate_main(args: argparse.Namespace) -> int:
 
 def replay_main(args: argparse.Namespace) -> int:
     """Print the summary of an MCAP log (and plot its heading error)."""
+    from zoe_env._extras import require
     from zoe_env.foxglove_view import OldLogError, summarise
 
+    require("viz", "reading an MCAP log", "mcap", "mcap_protobuf")
+    if args.plot:
+        require("viz", "--plot", "matplotlib")
     try:
         print(summarise(args.file, args.plot))
     except (OldLogError, OSError) as err:

@@ -23,6 +23,7 @@ error the emulator did not foresee, which it survives).
 from __future__ import annotations
 
 import collections
+import logging
 import math
 import random
 import socket
@@ -36,6 +37,8 @@ from zoe_env.config import episode_streams
 from zoe_env.hardware.protocol import Command, LinkEnd, Message, MsgType, Pacing, State
 from zoe_env.hardware.safety import DEFAULT_WATCHDOG_TIMEOUT, CommandLimiter, Watchdog
 from zoe_env.task import BackendFault
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Faults", "RoverEmulator"]
 
@@ -201,16 +204,21 @@ class RoverEmulator:
         if self.gate.reply is not None:  # a WELCOME or BUSY, to the HELLO's sender
             self._transmit(self.gate.reply, addr)
         if msg is None:
+            if self.gate.last_refusal is not None:
+                log.debug("refused a datagram from %s: %s", addr, self.gate.last_refusal)
             if self.gate.last_refusal == "duplicate" and self.lockstep:
                 self._send_state()  # a tick sent again: its answer was lost; no second period
             return None
         if msg.type == MsgType.HELLO:
             return msg
+        if addr != self._peer:
+            log.info("a link session from %s is driving", addr)
         self._peer = addr  # an authenticated datagram of the live session: its host is here
         try:
             return self._apply_message(msg, now)
         except Exception:  # the rover outlives any datagram; the reason is counted
             self.refused["internal"] += 1
+            log.exception("a %s datagram raised; refused, the rover goes on", msg.type.name)
             return None
 
     def _apply_message(self, msg: Message, now: float) -> Message | None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import ipaddress
+import logging
 import signal
 import socket
 import time
@@ -25,6 +26,8 @@ from zoe_env.hardware.protocol import SESSION_IDLE, Command, LinkEnd, MsgType, P
 from zoe_env.hardware.safety import CommandLimiter
 from zoe_env.interface import DEFAULT_TRACK
 from zoe_env.task import BackendFault, DrivingTask, Reading
+
+log = logging.getLogger(__name__)
 
 __all__ = ["LinkBackend", "LinkLost", "ZoeHardwareEnv", "parse_address"]
 
@@ -171,6 +174,7 @@ class LinkBackend:
             if now >= deadline:
                 return None
             if resend is not None and now >= next_resend:
+                log.debug("no %s from the rover at %s yet: sending again", want.name, self.remote)
                 resend()
                 resent, last_sent = True, now
                 next_resend = now + self._retry_interval()
@@ -181,6 +185,8 @@ class LinkBackend:
                 continue
             msg = self.gate.accept(data, time.monotonic())
             if msg is not None and msg.type == MsgType.BUSY:  # to our HELLO, or to our first datagram
+                if not self.busy:
+                    log.info("the rover at %s is busy with another host: waiting", self.remote)
                 self.busy = True
                 continue
             if msg is None or msg.type != want:
@@ -258,6 +264,9 @@ class LinkBackend:
                 f"no session with the rover at {self.remote} within {self.connect_timeout} s: is it "
                 "running, and does it hold the same key (zoe_env.hardware.load_key)?"
             )
+        log.info(
+            "link session open with the rover at %s (%s pacing)", self.remote, self.gate.pacing.name.lower()
+        )
 
     # -- the backend -------------------------------------------------------------
 
@@ -274,6 +283,8 @@ class LinkBackend:
             # a new session when there is none, when the last one lost the link (the rover may
             # have restarted or served another host since), or when the old one gets no answer
             if fresh or self.gate.session is None or self._lost:
+                if self.gate.session is not None:
+                    log.info("opening a new link session with the rover at %s", self.remote)
                 self.connect()
                 fresh = True
             self.busy = False
@@ -305,6 +316,9 @@ class LinkBackend:
             self.stop()
             raise
         if st is None:
+            log.warning(
+                "link lost: no state from the rover at %s within %g s", self.remote, self.link_timeout
+            )
             self.stop()
             self._lost = True
             raise LinkLost(f"no state from the rover at {self.remote} within {self.link_timeout} s")

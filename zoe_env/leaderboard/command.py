@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
+import logging
 from typing import Any
+
+log = logging.getLogger(__name__)
 
 __all__ = ["add_evaluate_arguments", "add_leaderboard_arguments", "evaluate_main", "leaderboard_main"]
 
@@ -140,6 +142,7 @@ def unique(tasks: list[Any]) -> list[Any]:
 
 def leaderboard_main(args: argparse.Namespace) -> int:
     """Score the entries on the suite's tracks and print the report."""
+    from zoe_env._extras import require
     from zoe_env.leaderboard import report as rep
     from zoe_env.leaderboard import sandbox
     from zoe_env.leaderboard.audit import plan_audit
@@ -149,10 +152,11 @@ def leaderboard_main(args: argparse.Namespace) -> int:
     from zoe_env.leaderboard.submission import parse_submission
     from zoe_env.leaderboard.suite import load_suite
 
-    if args.html or args.plots:  # before the episodes, not after them
-        from zoe_env._plotting import require_matplotlib
-
-        require_matplotlib("--html and --plots")
+    for flag in ("html", "plots"):  # before the episodes, not after them
+        if getattr(args, flag):
+            require("viz", f"--{flag}", "matplotlib")
+    if args.ray:
+        require("cluster", "--ray", "ray")
     try:
         suite = load_suite(args.suite)
         specs = [entry_spec(s) for s in args.entry] or default_specs(args.all)
@@ -205,7 +209,7 @@ def leaderboard_main(args: argparse.Namespace) -> int:
         sandbox.probe(),
         [r.name for r in references],
     )
-    print(f"{ran} tasks run now; every other episode taken from {store.path}")
+    log.info("%d tasks run now; every other episode taken from %s", ran, store.path)
     if args.quick:
         report = rep.smoke(report)  # every output says so, and none ranks
     _write(report, args)
@@ -224,11 +228,10 @@ def _log_suite_seed_look(sub: Any, stratum: str, seeds: list[int], shipped: dict
         try:
             log_look(suite.path, what, "asked for with --allow-suite-seeds", mine, code_version())
         except OSError as err:
-            print(
-                f"zoe evaluate: could not log this look at {name}'s seeds in {looks_path(suite)} "
-                f"({err.strerror}); log it by hand beside the result",
-                file=sys.stderr,
-            )
+            log.warning(
+                "could not log this look at %s's seeds in %s (%s); log it by hand beside the result",
+                name, looks_path(suite), err.strerror,
+            )  # fmt: skip
 
 
 def _check_loads(sub: Any, track: str, limits: Any) -> None:
@@ -267,6 +270,10 @@ def evaluate_main(args: argparse.Namespace) -> int:
     stratum = args.stratum or args.stratum_alias
     if stratum is None:
         raise SystemExit("zoe evaluate: --stratum is required")
+    if args.ray:
+        from zoe_env._extras import require
+
+        require("cluster", "--ray", "ray")
     try:
         suite = load_suite(args.suite)
         sub = parse_submission(entry_spec(args.policy))

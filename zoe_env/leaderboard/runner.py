@@ -10,6 +10,7 @@ stores each finished task's rows at once, in a transaction of its own.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import sys
@@ -23,6 +24,8 @@ from typing import Any
 from zoe_env.leaderboard.store import EpisodeRow, Store
 from zoe_env.leaderboard.submission import PolicyFailure, PolicyProcess, Submission
 from zoe_env.leaderboard.suite import Case, Suite
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Limits", "Task", "evaluate", "plan", "run_task", "versions"]
 
@@ -317,6 +320,8 @@ def evaluate(
 
     if not ordered:
         return 0
+    if progress is not None:
+        progress(0, len(ordered), [])  # the clock of its rate starts now, not at the first result
     if ray_address is not None:
         _evaluate_on_ray(ordered, limits, ray_address, record)
         return finished
@@ -416,22 +421,38 @@ def _evaluate_on_ray(
 
 
 def progress_bar(total_label: str = "episodes") -> Callable[[int, int, list[EpisodeRow]], None]:
-    """Return a progress callback drawing a tqdm bar (with its ETA) on stderr; failures are printed."""
+    """Return a progress callback drawing a tqdm bar (with its ETA) on stderr; failures are logged.
+
+    The bar counts the tasks run now (stored ones are not tasks) from the call with ``done == 0``;
+    it is hidden when the ``zoe_env`` logger's level is set above INFO (``zoe -q``).
+    """
     from tqdm import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
 
     bar: list[Any] = []
+    redirect = logging_redirect_tqdm(loggers=[logging.getLogger("zoe_env")])  # records above the bar
 
     def show(done: int, total: int, rows: list[EpisodeRow]) -> None:
         if not bar:
-            bar.append(tqdm(total=total, unit="task", desc=total_label, file=sys.stderr, dynamic_ncols=True))
+            quiet = logging.getLogger("zoe_env").level > logging.INFO  # set so by ``zoe -q``
+            bar.append(
+                tqdm(
+                    total=total, unit="task", desc=total_label, file=sys.stderr, dynamic_ncols=True,
+                    disable=quiet,
+                )
+            )  # fmt: skip
+            redirect.__enter__()
         for row in rows:
             if row.failure is not None:
                 kind = "reference run" if row.reference else "episode"
-                bar[0].write(
-                    f"  {row.entry} {row.stratum} seed {row.seed} {kind}: {row.failure} {row.reason or ''}"
-                )
-        bar[0].update(1)
+                log.warning(
+                    "%s %s seed %s %s: %s %s", row.entry, row.stratum, row.seed, kind, row.failure,
+                    row.reason or "",
+                )  # fmt: skip
+        if done:
+            bar[0].update(done - bar[0].n)
         if done == total:
             bar[0].close()
+            redirect.__exit__(None, None, None)
 
     return show
