@@ -100,3 +100,48 @@ def test_lock_step_splits_a_vector_step_into_the_slower_worker_and_the_round_tri
     assert split["round_trip_ms"] == pytest.approx((10 - 5) / 2) and split["wall_ms"] == pytest.approx(5)
     # one worker waits for nobody
     assert lock_step(4e-3, busy[:1])["lock_step_factor"] == 1.0
+
+
+def test_the_suite_design_spread_is_the_leaderboards_stratified_bootstrap():
+    """The design study's analytic SE of a paired difference agrees with the leaderboard's own
+    bootstrap on the tuning pool (within the bootstrap's n / (n - 1) and its resampling noise)."""
+    from benchmarks.suite_design import design_se
+    from zoe_env.leaderboard.scoring import compare
+    from zoe_env.leaderboard.suite import load_suite
+
+    pool = json.loads((ROOT / "tests" / "data" / "audit-episodes.json").read_text())
+    labels = np.array([ep[0] for ep in pool["episodes"]])
+    strata = list(dict.fromkeys(labels))
+    scores = {k: np.asarray(v) for k, v in pool["tracks"]["path_following"].items()}
+    _, pairs = compare(scores, labels, load_suite().rule)
+    for c in pairs:
+        d = 100.0 * (scores[c.a] - scores[c.b])
+        sigma = {s: float(np.std(d[labels == s], ddof=1)) for s in strata}
+        counts = {s: float(np.sum(labels == s)) for s in strata}
+        assert design_se(sigma, counts) == pytest.approx(c.se, rel=0.08), (c.a, c.b)
+
+
+def test_neyman_and_the_joint_optimum_beat_every_other_allocation_of_the_same_cost():
+    from benchmarks.suite_design import design_se, joint_optimum, neyman
+
+    rng = np.random.default_rng(0)
+    strata = [f"s{k}" for k in range(6)]
+    sigma = {s: float(v) for s, v in zip(strata, rng.uniform(5, 40, 6), strict=True)}
+    other = {s: float(v) for s, v in zip(strata, rng.uniform(5, 40, 6), strict=True)}
+    cost = {s: float(v) for s, v in zip(strata, rng.uniform(5, 50, 6), strict=True)}
+    budget = 3000.0
+    best = neyman(sigma, cost, budget)
+    joint = joint_optimum([sigma, other], cost, budget)
+    for counts in (best, joint):
+        assert sum(counts[s] * cost[s] for s in strata) == pytest.approx(budget)
+    for _ in range(200):  # random allocations of the same budget
+        w = rng.dirichlet(np.ones(6))
+        counts = {s: budget * w[k] / cost[s] for k, s in enumerate(strata)}
+        assert design_se(sigma, best) <= design_se(sigma, counts) + 1e-9
+        worst = max(design_se(sigma, counts), design_se(other, counts))
+        assert max(design_se(sigma, joint), design_se(other, joint)) <= worst * (1 + 1e-4)
+    # the figure of merit MDD x sqrt(CPU-s) is a property of the design, not of its size
+    doubled = {s: 2 * n for s, n in best.items()}
+    assert design_se(sigma, doubled) * np.sqrt(2 * budget) == pytest.approx(
+        design_se(sigma, best) * np.sqrt(budget)
+    )

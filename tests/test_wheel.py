@@ -142,8 +142,9 @@ def test_the_installed_package_is_the_wheels_not_the_checkouts(installed):
 
 def test_every_command_runs_from_the_wheel(installed):
     _, work = installed
-    done = _zoe(installed, "leaderboard", "--quick", "--db", "q.db", "--workers", "2")
+    done = _zoe(installed, "leaderboard", "--quick", "-q", "--db", "q.db", "--workers", "2")
     assert done.returncode == 0 and "claims no rank" in done.stdout, done.stderr[-3000:]
+    assert "task" not in done.stderr  # -q: no progress bar, no notes
     baseline = _python(installed, "import zoe_env.leaderboard.entries as e; print(e.baselines_dir())").strip()
     done = _zoe(
         installed, "evaluate", "--policy", f"{baseline}/kinematic_3d.py", "--stratum", "ramp",
@@ -218,3 +219,4 @@ def test_the_base_install_runs_every_command_or_names_the_extra_it_needs(base_in
     assert done.returncode == 0 and "floors:" in done.stdout, done.stderr[-3000:]
     done = _zoe(base_installed, "leaderboard", "--quick", "--db", "q.db", "--workers", "2")  # the main job
     assert done.returncode == 0 and "claims no rank" in done.stdout, done.stderr[-3000:]
+    assert "tasks run now" in done.stderr and "task/s" in done.stderr  # the note, the bar's rate
