@@ -66,6 +66,19 @@ def residual_kwargs(hyper: dict[str, Any]) -> dict[str, Any]:
     raise SystemExit("the hyperparameters' env_wrapper must include zoe_env.residual.ResidualAction")
 
 
+def _callbacks(names: Any) -> list[Any]:
+    """Return the hyperparameter file's ``callback`` entries (dotted class names, as the zoo reads them)."""
+    import importlib
+
+    out = []
+    for name in [names] if isinstance(names, str) else list(names or []):
+        if not isinstance(name, str) or "." not in name:
+            raise SystemExit(f"zoe train: a callback is a dotted class name (module.Class), got {name!r}")
+        module, _, cls = name.rpartition(".")
+        out.append(getattr(importlib.import_module(module), cls)())
+    return out
+
+
 def make_env(env_id: str, env_kwargs: dict[str, Any], wrapper: dict[str, Any], training: bool) -> Any:
     """Return one residual env: the zoo's env and its ResidualAction behind TrainingSeeds (training)
     or ValidationSeeds (validation)."""
@@ -108,7 +121,7 @@ def train(args: argparse.Namespace) -> Path:
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from zoe_env.residual import ResidualConfig
+    from zoe_env.residual import ResidualConfig, start_at_base
 
     if not 0 <= args.seed <= MAX_SEED:
         raise SystemExit(f"--seed must be in [0, {MAX_SEED}], got {args.seed}")
@@ -119,13 +132,14 @@ def train(args: argparse.Namespace) -> Path:
     hyper = load_hyperparams(conf_path(args.conf), args.env)
     overrides = _overrides(args.set)
     algo = {"sac": SAC, "td3": TD3, "ppo": PPO}[args.algo]
-    n_timesteps = int(args.timesteps or hyper.pop("n_timesteps"))
+    n_timesteps = int(args.timesteps if args.timesteps is not None else hyper.pop("n_timesteps"))
     hyper.pop("n_timesteps", None)
     n_envs = int(hyper.pop("n_envs", 1))
     normalize = hyper.pop("normalize", False)
     env_kwargs = dict(hyper.pop("env_kwargs", {}) or {})
     wrapper = residual_kwargs(hyper)
     hyper.pop("env_wrapper", None)
+    callbacks = _callbacks(hyper.pop("callback", None))
     for key, value in overrides.items():
         group, _, name = key.rpartition(".")
         if group == "residual":
@@ -164,9 +178,18 @@ def train(args: argparse.Namespace) -> Path:
         deterministic=True,
         verbose=0,
     )
-    model = algo(env=train_env, seed=args.seed, verbose=0, device="cpu", **hyper)
+    warm_up = int(hyper.get("learning_starts", 0) if algo is not PPO else 0)
+    if warm_up and not (hyper.get("use_sde") and hyper.get("use_sde_at_warmup")):
+        raise SystemExit(
+            f"zoe train: learning_starts {warm_up} would drive uniform random corrections first; set "
+            "use_sde: true and use_sde_at_warmup: true (the policy's own noise), or learning_starts: 0"
+        )
+    # the untrained agent is its base, bit for bit: a zero correction until training moves it (the
+    # file's StartAtBase callback does it again at the start of learn, as it does under the zoo)
+    model = start_at_base(algo(env=train_env, seed=args.seed, verbose=0, device="cpu", **hyper))
     start = time.monotonic()
-    model.learn(n_timesteps, callback=evaluations, progress_bar=args.progress_bar)
+    if n_timesteps:
+        model.learn(n_timesteps, callback=[*callbacks, evaluations], progress_bar=args.progress_bar)
     seconds = time.monotonic() - start
     model.save(str(out / "model.zip"))
     if normalize:
@@ -205,7 +228,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--env", default="ZoeRough-v1", help="its env id key (default ZoeRough-v1)")
     p.add_argument("--algo", default="sac", choices=("sac", "td3", "ppo"))
     p.add_argument("--seed", type=int, default=0, help=f"the run's seed, 0 to {MAX_SEED}")
-    p.add_argument("--timesteps", type=int, help="env steps (default: the file's n_timesteps)")
+    p.add_argument(
+        "--timesteps", type=int, help="env steps (default: the file's n_timesteps; 0: the untrained agent)"
+    )
     p.add_argument("--out", help="the agent's folder (required to train)")
     p.add_argument("--eval-freq", type=int, default=5000, help="env steps between validations")
     p.add_argument("--eval-episodes", type=int, default=len(VALIDATION_SEEDS))

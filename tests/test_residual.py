@@ -340,3 +340,55 @@ def test_rl_baselines3_zoo_trains_the_residual_from_the_same_file(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-3000:]
     assert list(tmp_path.rglob("ZoeRough-v1.zip")), sorted(str(p) for p in tmp_path.rglob("*"))
+
+
+@pytest.mark.parametrize("conf", ["sac", "sac_path_following"])
+def test_an_untrained_agent_is_its_base_bit_for_bit_on_every_stratum_kind(tmp_path, conf):
+    """``zoe train --timesteps 0`` saves the agent as training starts it: on a ramp, a step, a side
+    slope and randomised rough ground (tuning seeds, the reference runs too) its every action, and
+    so its episode, is its base's. SB3's default initialisation gave a biased correction."""
+    from zoe_env.leaderboard.suite import load_suite
+    from zoe_env.rollout import run_episode
+
+    done = _train(tmp_path, "--conf", conf, "--timesteps", "0")
+    assert done.returncode == 0, done.stderr[-3000:]
+    agent = ResidualPolicy.load(tmp_path / "agent")
+    track = agent.config.track
+    base = _base(agent.config.base, track)
+    suite = load_suite()
+    for k, stratum in enumerate(("ramp", "step", "cross_slope", "rough_randomised")):
+        case = suite.strata[stratum].cases[-1]
+        kwargs = {**case.kwargs, "episode": {**case.kwargs.get("episode", {}), "length": 2.0}}
+        for reference in (False, True):
+            runs = []
+            for policy in (agent, base):
+                env = gym.make(case.env_id, track=track, **kwargs)
+                actions: list[bytes] = []
+                summary = run_episode(
+                    env,
+                    policy,
+                    150_000 + k,
+                    reference,
+                    on_step=lambda i, o, a, seen=actions: seen.append(a.tobytes()),
+                )
+                env.close()
+                runs.append((actions, summary.as_dict()))
+            assert len(runs[0][0]) > 10 and runs[0][0] == runs[1][0], (stratum, reference)
+            assert runs[0][1] == runs[1][1], (stratum, reference)
+
+
+def test_the_zoo_starts_at_the_base_too_and_uniform_warm_up_is_refused(tmp_path):
+    """The hyperparameter files' StartAtBase callback zeroes the actor at the start of learn (as
+    rl-baselines3-zoo runs it); a warm-up of uniform random corrections is refused in one line."""
+    from stable_baselines3 import SAC
+
+    from zoe_env.sb3_callbacks import StartAtBase
+
+    env = ResidualAction(gym.make("ZoeFlat-v1", track="feedforward"), scale=0.25, mode="turn")
+    model = SAC("MlpPolicy", env, learning_starts=100, use_sde=True, use_sde_at_warmup=True, seed=0)
+    probe = np.random.default_rng(0).normal(size=(32, env.observation_space.shape[0]))
+    assert np.abs(model.predict(probe, deterministic=True)[0]).max() > 1e-3  # SB3's own start
+    model.learn(1, callback=StartAtBase())
+    assert np.all(model.predict(probe, deterministic=True)[0] == 0.0)
+    done = _train(tmp_path, "--set", "use_sde_at_warmup=false", "--timesteps", "0")
+    assert done.returncode == 1 and "uniform random corrections" in done.stderr, done.stderr[-2000:]

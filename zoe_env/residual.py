@@ -41,6 +41,7 @@ __all__ = [
     "agents_dir",
     "combine",
     "find_agent",
+    "start_at_base",
 ]
 
 CONFIG_FILE = "residual.toml"
@@ -417,6 +418,42 @@ class ResidualPolicy:
         x = seen if self.stats is None else self.stats.normalize_obs(seen)
         correction, _ = self.model.predict(x, deterministic=deterministic)
         return self.residual.act(correction), None
+
+
+def _last_linear(module: Any) -> Any:
+    """Return the last ``torch.nn.Linear`` of ``module`` (itself, or the last of its children)."""
+    import torch
+
+    found = [m for m in module.modules() if isinstance(m, torch.nn.Linear)]
+    if not found:
+        raise ValueError(f"{type(module).__name__} has no linear layer to zero")
+    return found[-1]
+
+
+def start_at_base(model: Any) -> Any:
+    """Zero the output layer of an SB3 model's actor, so that its deterministic correction is 0.
+
+    An agent so initialised acts as its base, bit for bit (tanh(0) and the action space's
+    unscaling both give exactly 0); training moves it off zero. Works for SAC and TD3 (the
+    actor's mean head, and TD3's target actor) and PPO (the action net); returns ``model``.
+    """
+    import torch
+
+    policy = model.policy
+    heads = []
+    if hasattr(policy, "actor"):  # SAC, TD3
+        heads.append(_last_linear(policy.actor.mu))
+    elif hasattr(policy, "action_net"):  # PPO, A2C
+        heads.append(_last_linear(policy.action_net))
+    else:
+        raise ValueError(f"start_at_base: no actor head found in {type(policy).__name__}")
+    with torch.no_grad():
+        for head in heads:
+            head.weight.zero_()
+            head.bias.zero_()
+    if getattr(policy, "actor_target", None) is not None:
+        policy.actor_target.load_state_dict(policy.actor.state_dict())
+    return model
 
 
 def agents_dir() -> Path:

@@ -26,6 +26,9 @@ ZoeRough-v1:
         mode: turn
         scale: 0.25
         correction_cost: 1.0
+  # the untrained agent is its base, bit for bit: its actor's output layer starts at zero
+  callback:
+    - zoe_env.sb3_callbacks.StartAtBase
   policy: MlpPolicy
   learning_rate: 0.0003
   buffer_size: 100000
@@ -38,5 +41,8 @@ ZoeRough-v1:
   # state-dependent exploration (gSDE), its noise redrawn every 10 steps (0.5 s): a turn shows
   # in the heading only after a few steps, and white noise at 20 Hz averages out before it does
   use_sde: true
+  # the warm-up's actions are the policy's own (a zero correction and its gSDE noise), not
+  # uniform random corrections of full authority: the agent starts as its base
+  use_sde_at_warmup: true
   sde_sample_freq: 10
   policy_kwargs: "dict(net_arch=[128, 128], log_std_init=-3)"
