@@ -136,3 +136,38 @@ def test_parts_are_parsed_as_reference_run_pairs_or_refused_by_name() -> None:
         }
     )
     assert "| cost | a:b +2.5, c:d -1.0 | +0.8 [-3.0, +4.0] |" in text
+
+
+def test_the_reward_check_ranks_a_return_that_is_the_score_as_one_and_noise_lower() -> None:
+    from agents import reward_vs_score as rv
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for _ in range(30):
+        score = float(rng.uniform(0, 100))
+        rows.append({"track": "feedforward", "policy": "base", "score": score, "return_score": score - 100.0,
+                     "return_env": float(rng.normal()), "correction_costs": 0.0})  # fmt: skip
+    (table,) = [r for r in rv.summarise(rows) if r["policy"] == "base"]
+    assert table["rho_score"] == pytest.approx(1.0) and abs(table["rho_env"]) < 0.5
+    assert "| feedforward | base | 30 | " in rv.markdown(rv.summarise(rows))
+
+
+def test_the_sensing_headroom_reads_each_configurations_paired_difference_from_rover() -> None:
+    from agents import sensing_headroom as sh
+
+    rng = np.random.default_rng(1)
+    shift = {name: 0.0 for name in sh.SENSING}
+    shift.update({"rover, true dh": 10.0, "rover, exact encoders": -5.0, "ideal": 20.0})
+    rows = []
+    for stratum in ("ramp", "rough"):
+        for seed in range(6):
+            base = float(rng.uniform(20, 80))
+            rows += [
+                {"sensing": n, "stratum": stratum, "seed": seed, "score": base + d} for n, d in shift.items()
+            ]
+    table = {r["sensing"]: r for r in sh.summarise(rows)}
+    assert "vs_rover" not in table["rover"]
+    for name, diff in (("rover, true dh", 10.0), ("rover, exact encoders", -5.0), ("ideal", 20.0)):
+        assert table[name]["vs_rover"]["diff"] == pytest.approx(diff)
+        low, high = table[name]["vs_rover"]["ci"]
+        assert low == pytest.approx(diff) and high == pytest.approx(diff)  # the same shift on every episode

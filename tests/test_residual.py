@@ -392,3 +392,57 @@ def test_the_zoo_starts_at_the_base_too_and_uniform_warm_up_is_refused(tmp_path)
     assert np.all(model.predict(probe, deterministic=True)[0] == 0.0)
     done = _train(tmp_path, "--set", "use_sde_at_warmup=false", "--timesteps", "0")
     assert done.returncode == 1 and "uniform random corrections" in done.stderr, done.stderr[-2000:]
+
+
+class _Constant:
+    def __init__(self, value: float):
+        self.value = np.array([value], dtype=np.float32)
+
+    def predict(self, obs, deterministic=True):
+        return self.value, None
+
+
+@pytest.mark.parametrize(
+    ("base", "track", "correction"),
+    [
+        ("kinematic_3d", "feedforward", 0.0),
+        ("kinematic_3d", "feedforward", 0.4),
+        ("heading_pi", "path_following", 0.0),
+    ],
+)
+def test_the_score_rewards_return_is_the_points_the_leaderboard_takes_off(base, track, correction):
+    """reward='score': an episode's undiscounted return is 100 x (its leaderboard score - 1), the
+    score taken as the board takes it (the corrected controller's run against its own reference
+    run). A constant correction turns the rover as much on flat ground and costs no score: the
+    env's own reward charged it (its heading term is against the commanded path)."""
+    import math
+
+    from zoe_env.leaderboard.scoring import episode_score
+    from zoe_env.leaderboard.suite import load_suite
+    from zoe_env.rollout import run_episode
+
+    kwargs = {"track": track, "episode": {"length": 3.0}}
+    config = {"base": base, "mode": "turn", "scale": 0.25}
+    env = ResidualAction(gym.make("ZoeRough-v1", **kwargs), **config, reward="score")
+    seed = 150_321
+    env.reset(seed=seed)
+    total, steps = 0.0, 0
+    while True:
+        _, reward, terminated, truncated, info = env.step(np.full(1, correction, dtype=np.float32))
+        total += float(reward)
+        steps += 1
+        assert math.isfinite(info["reward_env"])  # the env's own, kept beside it
+        if terminated or truncated:
+            break
+    plain = gym.make("ZoeRough-v1", **kwargs)
+    policy = ResidualPolicy(ResidualConfig(**config, track=track), _Constant(correction))
+    run = run_episode(plain, policy, seed)
+    ref = run_episode(plain, policy, seed, reference=True)
+    error = abs(run.final_heading_error_deg - ref.final_heading_error_deg)
+    score = episode_score(load_suite().rule, track, error, run.rms_cross_track_m)
+    assert steps > 20 and score < 1.0
+    assert total == pytest.approx(100.0 * (score - 1.0), abs=1e-9)
+    with pytest.raises(ValueError, match="reference runs itself"):
+        env.reset(seed=seed, options={"reference": True})
+    with pytest.raises(ValueError, match="reward must be one of"):
+        ResidualConfig(reward="progress")

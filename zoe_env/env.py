@@ -61,6 +61,7 @@ class RoverEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         self.action_space = interface.action_space()  # type: ignore[assignment]
         self.speed = command.speed
         self.turn_radius = command.turn_radius
+        self.episode_seed: int | None = None  # the seed of the episode under way (set by reset)
         self._needs_reset = True
         self._last_obs: FloatArray = np.zeros(interface.obs_size(self.track), dtype=np.float64)
         self._last_action = [0.0, 0.0, 0.0, 0.0]
@@ -84,6 +85,7 @@ class RoverEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         if unknown:
             raise ValueError(f"reset options {unknown} are unknown; options are {sorted(_RESET_OPTIONS)}")
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**63))
+        self.episode_seed = episode_seed  # what the episode's streams came from: its reference's seed
         streams = episode_streams(episode_seed)
         self.speed, self.turn_radius = self._draw_command(streams.command)
         reading = self.backend.reset(episode_seed, streams, reference=bool(options.get("reference", False)))

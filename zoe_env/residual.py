@@ -54,6 +54,9 @@ BASES = ("kinematic_3d", "heading_pi", "pure_pursuit", "stanley")
 #   "turn": b x (1 + scale x u x (1, -1, -1, 1)), one value u: a pure turn whose authority
 #           follows the base's speed (a positive u turns Zoë right)
 MODES = ("add", "turn")
+# the training reward: "env", the env's own terms; "score", the leaderboard's per-episode score as a
+# potential (ScoreShaping): the undiscounted return is 100 x (score - 1) plus the correction costs
+REWARDS = ("env", "score")
 TURN_PATTERN = (1.0, -1.0, -1.0, 1.0)  # FL FR RL RR of a "turn" correction
 ALGOS = ("SAC", "TD3", "PPO")
 _TURN = np.array(TURN_PATTERN, dtype=np.float32)
@@ -78,6 +81,7 @@ class ResidualConfig:
     gate: float = 0.0
     gate_release: float | None = None
     append_base_action: bool = True  # the agent sees the base action beside the observation
+    reward: str = "env"  # one of REWARDS
 
     def __post_init__(self) -> None:
         if self.base not in BASES:
@@ -87,6 +91,8 @@ class ResidualConfig:
             raise ValueError(f"residual algo must be one of {ALGOS}, got {self.algo!r}")
         if self.mode not in MODES:
             raise ValueError(f"residual mode must be one of {MODES}, got {self.mode!r}")
+        if self.reward not in REWARDS:
+            raise ValueError(f"residual reward must be one of {REWARDS}, got {self.reward!r}")
         for name in ("scale", "correction_cost", "correction_rate_cost", "gate"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
@@ -286,6 +292,100 @@ class Residual:
         return magnitude, rate
 
 
+class ScoreShaping:
+    """The leaderboard's per-episode score as a training reward, by potential.
+
+    Phi_t is the score (0..1, the suite's rule) the episode would get if it ended at step t: the
+    heading error's deviation from the same seed's reference run at equal progress and, on the
+    path-following track, the RMS cross-track error so far. Until the last step the reference is
+    the base's own (driven at reset, in a copy of the env with the terrain removed). At the last
+    step Phi is the leaderboard's score of the run against a reference in which the episode's
+    corrections are replayed, step by step, over the base on the same flat ground (a failed run
+    or reference: the failure score): the board's reference is the agent's own closed loop,
+    which a training step cannot run, and a correction that would turn the rover as much on flat
+    ground (a bias, noise) cancels there as it does on the board. The reward of a step is
+    ``POINTS`` x (Phi_t - Phi_t-1), so an episode's undiscounted return is 100 x (score - 1).
+    """
+
+    POINTS = 100.0
+
+    def __init__(self, env: gym.Env[Any, Any], config: ResidualConfig, dt: float) -> None:
+        import pickle
+
+        from zoe_env.leaderboard.suite import load_suite
+
+        self.rule = load_suite().rule  # the default suite's: the score the board gives
+        self.track = config.track
+        self.residual = Residual(config, dt)  # its own base (and gate) for the reference runs
+        # a fresh env of the same configuration (ZoeEnv pickles as its constructor's arguments)
+        self.reference_env = pickle.loads(pickle.dumps(env.unwrapped))
+        self._seed = 0
+        self._ref_progress = np.zeros(1)
+        self._ref_heading = np.zeros(1)
+        self._corrections: list[NDArray[np.float32]] = []
+        self.phi = 1.0
+        self._xte_sq, self._steps = 0.0, 0
+
+    def _reference(
+        self, corrections: list[NDArray[np.float32]]
+    ) -> tuple[list[float], list[float], float | None]:
+        """Drive the episode's reference run with ``corrections`` replayed (then none); return its
+        progress and heading error at each step and its final heading error (None: it failed)."""
+        env, r = self.reference_env, self.residual
+        obs, info = env.reset(seed=self._seed, options={"reference": True})
+        r.start(obs)
+        zero = np.zeros(r.config.action_size, dtype=np.float32)
+        progress, heading = [float(info["progress"])], [float(info["heading_error"])]
+        k = 0
+        while True:
+            correction = corrections[k] if k < len(corrections) else zero
+            obs, _, terminated, truncated, info = env.step(r.act(correction))
+            r.next(obs)
+            k += 1
+            progress.append(float(info["progress"]))
+            heading.append(float(info["heading_error"]))
+            if terminated or truncated:
+                break
+        metrics = info["metrics"]
+        final = float(metrics["final_heading_error"]) if metrics["completed"] else None
+        return progress, heading, final
+
+    def start(self, episode_seed: int) -> None:
+        """Drive the base through ``episode_seed``'s reference run; the next episode is that seed's."""
+        self._seed = int(episode_seed)
+        progress, heading, _ = self._reference([])
+        self._ref_progress = np.maximum.accumulate(np.asarray(progress))
+        self._ref_heading = np.asarray(heading)
+        self._corrections = []
+        self.phi, self._xte_sq, self._steps = 1.0, 0.0, 0
+
+    def _score(self, heading_error: float | None, rms: float | None) -> float:
+        from zoe_env.leaderboard.scoring import episode_score
+
+        deg = None if heading_error is None else math.degrees(heading_error)
+        return episode_score(self.rule, self.track, deg, rms)
+
+    def reward(self, correction: Any, info: dict[str, Any], done: bool) -> float:
+        """Return the reward of the step that applied ``correction`` and returned ``info``."""
+        self._corrections.append(np.array(correction, dtype=np.float32).reshape(-1))
+        self._xte_sq += float(info["cross_track_error"]) ** 2
+        self._steps += 1
+        if done and "metrics" in info:
+            metrics = info["metrics"]
+            _, _, ref_final = self._reference(self._corrections)
+            deviation = None
+            if metrics["completed"] and ref_final is not None:
+                deviation = abs(float(metrics["final_heading_error"]) - ref_final)
+            rms = None if deviation is None else float(metrics["rms_cross_track_error"])
+            phi = self._score(deviation, rms)
+        else:
+            ref = float(np.interp(float(info["progress"]), self._ref_progress, self._ref_heading))
+            phi = self._score(abs(float(info["heading_error"]) - ref), math.sqrt(self._xte_sq / self._steps))
+        reward = self.POINTS * (phi - self.phi)
+        self.phi = phi
+        return reward
+
+
 class ResidualAction(
     gym.Wrapper[NDArray[np.float64], NDArray[np.float32], NDArray[np.float64], NDArray[np.float32]],
     gym.utils.RecordConstructorArgs,
@@ -295,7 +395,8 @@ class ResidualAction(
     Keyword arguments are :class:`ResidualConfig`'s fields (``track`` is the env's own), so that
     rl-baselines3-zoo's ``env_wrapper`` can build it from YAML. The reward is the env's plus the
     correction costs (``info["reward_correction"]``, ``info["reward_correction_rate"]``);
-    ``info["base_action"]`` is the base's action of the step.
+    ``info["base_action"]`` is the base's action of the step. With ``reward="score"`` the env's
+    reward is replaced by :class:`ScoreShaping`'s (the env's own is ``info["reward_env"]``).
     """
 
     def __init__(self, env: gym.Env[Any, Any], **config: Any) -> None:
@@ -310,11 +411,23 @@ class ResidualAction(
         assert isinstance(inner, gym.spaces.Box)
         self.observation_space = self.residual.observation_space(inner)  # type: ignore[assignment]
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.config.action_size,), dtype=np.float32)
+        self.shaping = (
+            ScoreShaping(env, self.config, float(getattr(env.unwrapped, "dt", 0.05)))
+            if self.config.reward == "score"
+            else None
+        )
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
+        if self.shaping is not None:
+            if (options or {}).get("reference"):
+                raise ValueError("a residual env with reward='score' runs its reference runs itself")
+            seed_now = getattr(self.env.unwrapped, "episode_seed", None)
+            if seed_now is None:
+                raise ValueError("reward='score' needs a simulated env that names its episode_seed")
+            self.shaping.start(int(seed_now))
         return self.residual.start(obs), info
 
     def step(
@@ -324,6 +437,9 @@ class ResidualAction(
         base = self.residual.base_action.copy()
         magnitude, rate = self.residual.cost(action)
         obs, reward, terminated, truncated, info = self.env.step(combined)
+        if self.shaping is not None:
+            info["reward_env"] = float(reward)
+            reward = self.shaping.reward(action, info, terminated or truncated)
         info["base_action"] = base
         info["reward_correction"], info["reward_correction_rate"] = magnitude, rate
         if self.residual.gate is not None:

@@ -16,7 +16,7 @@ ZoeRough-v1:
       latency_steps: [0, 2]
       sensor_noise_scale: [0.5, 2.0]
     command: {speed_range: [0.15, 1.0], curvature_range: [-0.1, 0.1]}
-    # the score is the final heading error alone: the reward weighs the heading, nothing else
+    # the env's own reward terms: replaced by the score reward below (kept as info["reward_env"])
     episode: {length: 12.0, reward: {progress: 0.0, heading: 20.0, cross_track: 0.0, action_rate: 0.0}}
   env_wrapper:
     - zoe_env.residual.ResidualAction:
@@ -25,7 +25,13 @@ ZoeRough-v1:
         # base's speed, which ranges 0.15-1 m/s
         mode: turn
         scale: 0.25
-        correction_cost: 1.0
+        # the leaderboard's score as the reward (zoe_env.residual.ScoreShaping): the return is 100 x
+        # (score - 1); the env's own reward ranked tuning episodes against the score (Spearman -0.4
+        # to 0.6, agents/reward_vs_score.py)
+        reward: score
+        # per unit^2 of the scaled correction a step: 0.1 keeps the return ranking episodes as the
+        # score does for random corrections too (1.0 took it to 0.5-0.8; agents/README.md)
+        correction_cost: 0.1
   # the untrained agent is its base, bit for bit: its actor's output layer starts at zero
   callback:
     - zoe_env.sb3_callbacks.StartAtBase

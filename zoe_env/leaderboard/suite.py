@@ -295,6 +295,8 @@ TUNING_BASES = {
     "baselines": 150_000,
     "sensing": 160_000,
     "audit": 170_000,
+    "reward_check": 180_000,  # agents/reward_vs_score.py: does a training return rank as the score?
+    "sensing_headroom": 190_000,  # agents/sensing_headroom.py: what sensing costs kinematic_3d
 }
 
 
