@@ -119,7 +119,7 @@ def train(args: argparse.Namespace) -> Path:
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import EvalCallback
     from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     from zoe_env.residual import ResidualConfig, start_at_base
 
@@ -153,9 +153,10 @@ def train(args: argparse.Namespace) -> Path:
             hyper[key] = eval(hyper[key])  # the zoo writes dicts as strings; the file is the project's
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    train_env = DummyVecEnv(
-        [lambda: Monitor(make_env(args.env, env_kwargs, wrapper, True)) for _ in range(n_envs)]
-    )
+    factories = [lambda: Monitor(make_env(args.env, env_kwargs, wrapper, True)) for _ in range(n_envs)]
+    # one process per env (the zoo's --vec-env subproc): the envs step in parallel, on both cores
+    subproc = args.vec_env == "subproc" and n_envs > 1
+    train_env = SubprocVecEnv(factories, start_method="fork") if subproc else DummyVecEnv(factories)
     train_env.seed(args.seed)
     eval_env = DummyVecEnv([lambda: Monitor(make_env(args.env, env_kwargs, wrapper, False))])
     if normalize:
@@ -203,6 +204,7 @@ def train(args: argparse.Namespace) -> Path:
         "seed": args.seed,
         "timesteps": n_timesteps,
         "n_envs": n_envs,
+        "vec_env": "subproc" if subproc else "dummy",
         "seconds": round(seconds, 1),
         "threads": args.threads,
         "validation_seeds": list(VALIDATION_SEEDS),
@@ -212,6 +214,8 @@ def train(args: argparse.Namespace) -> Path:
         "overrides": overrides,
     }
     (out / "train.json").write_text(json.dumps(record, indent=1, default=str) + "\n", encoding="utf-8")
+    train_env.close()
+    eval_env.close()
     return out
 
 
@@ -242,6 +246,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="override a hyperparameter (use_sde=false) or the residual's config (residual.mode=add)",
     )
     p.add_argument("--threads", type=int, help="torch threads (default: torch's; 1: one core a run)")
+    p.add_argument(
+        "--vec-env", choices=("subproc", "dummy"), default="subproc",
+        help="the training envs in processes of their own (default) or in this one",
+    )  # fmt: skip
     p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false")
     return p.parse_args(argv)
 
