@@ -2,7 +2,7 @@
 
 ``python agents/sensing_headroom.py [--per-stratum 3] [--workers 2] [--json agents/sensing_headroom.json]``
 scores kinematic_3d (its tuned gains, ``baselines/kinematic_3d.py``) on heading-v1's strata
-rebuilt on tuning seeds under four sensing configurations, each episode against its own
+rebuilt on tuning seeds under six sensing configurations, each episode against its own
 reference run under the same sensing, as the leaderboard scores it:
 
 * ``rover``: the v1 ids' default (``zoe_env.sensors.PROFILES["rover"]``);

@@ -151,14 +151,26 @@ def train(args: argparse.Namespace) -> Path:
     for key in ("policy_kwargs",):
         if isinstance(hyper.get(key), str):
             hyper[key] = eval(hyper[key])  # the zoo writes dicts as strings; the file is the project's
+    if algo is not PPO:  # an off-policy warm-up: SB3's default learning_starts when the file has none
+        import inspect
+
+        default = inspect.signature(algo.__init__).parameters["learning_starts"].default
+        warm_up = int(hyper.get("learning_starts", default))
+        if warm_up and not (hyper.get("use_sde") and hyper.get("use_sde_at_warmup")):
+            raise SystemExit(
+                f"zoe train: learning_starts {warm_up} would drive uniform random corrections first; "
+                "set learning_starts: 0, or (SAC) use_sde: true and use_sde_at_warmup: true"
+            )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    # the validation env first, in this process: a bad residual config raises here, not in a worker
+    eval_env = DummyVecEnv([lambda: Monitor(make_env(args.env, env_kwargs, wrapper, False))])
     factories = [lambda: Monitor(make_env(args.env, env_kwargs, wrapper, True)) for _ in range(n_envs)]
-    # one process per env (the zoo's --vec-env subproc): the envs step in parallel, on both cores
+    # one process per env (the zoo's --vec-env subproc): the envs step in parallel, on both cores;
+    # fork: the factories close over this script's functions (Linux, as the project's physics)
     subproc = args.vec_env == "subproc" and n_envs > 1
     train_env = SubprocVecEnv(factories, start_method="fork") if subproc else DummyVecEnv(factories)
     train_env.seed(args.seed)
-    eval_env = DummyVecEnv([lambda: Monitor(make_env(args.env, env_kwargs, wrapper, False))])
     if normalize:
         train_env = VecNormalize(train_env, norm_obs=True, norm_reward=False)
         eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
@@ -179,12 +191,6 @@ def train(args: argparse.Namespace) -> Path:
         deterministic=True,
         verbose=0,
     )
-    warm_up = int(hyper.get("learning_starts", 0) if algo is not PPO else 0)
-    if warm_up and not (hyper.get("use_sde") and hyper.get("use_sde_at_warmup")):
-        raise SystemExit(
-            f"zoe train: learning_starts {warm_up} would drive uniform random corrections first; set "
-            "use_sde: true and use_sde_at_warmup: true (the policy's own noise), or learning_starts: 0"
-        )
     # the untrained agent is its base, bit for bit: a zero correction until training moves it (the
     # file's StartAtBase callback does it again at the start of learn, as it does under the zoo)
     model = start_at_base(algo(env=train_env, seed=args.seed, verbose=0, device="cpu", **hyper))

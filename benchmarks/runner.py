@@ -534,7 +534,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.scaling:  # its vector envs include SB3's SubprocVecEnv
         from zoe_env._extras import require
 
-        require("rl", "zoe bench's 2-process scaling study (--no-scaling skips it)", "stable_baselines3")
+        require(
+            "rl", "zoe bench's 2-process scaling study (--no-scaling skips it)", "stable_baselines3", "torch"
+        )
     res = run(args.quick, args.full, args.scaling)
     res["floors"] = [{"name": n, "value": v, "floor": f, "holds": ok} for n, v, f, ok in floors(res)]
     print(table(res))

@@ -224,6 +224,35 @@ def test_the_library_logs_and_only_the_command_line_shows_it():
         logger.setLevel(logging.NOTSET)
 
 
+def test_q_and_v_before_a_pass_through_command_are_read_and_the_rest_is_the_scripts(capsys):
+    import logging
+
+    logger = logging.getLogger("zoe_env")
+    try:
+        assert main(["-q", "train", "--print-conf", "sac"]) == 0
+        assert capsys.readouterr().out.strip().endswith("sac.yml") and logger.level == logging.WARNING
+    finally:
+        for h in [h for h in logger.handlers if getattr(h, "zoe_cli", False)]:
+            logger.removeHandler(h)
+        logger.setLevel(logging.NOTSET)
+
+
+def test_a_failed_episode_shows_above_the_bar_whoever_configured_logging(capsys):
+    """A library caller's bar (no logging configured, or zoe -q) still says which episode failed."""
+    import dataclasses
+
+    from zoe_env.leaderboard.runner import progress_bar
+    from zoe_env.leaderboard.store import EpisodeRow
+
+    blank = dict.fromkeys(f.name for f in dataclasses.fields(EpisodeRow))
+    row = EpisodeRow(**{**blank, "entry": "entry", "stratum": "rough", "seed": 123, "reference": False,
+                        "failure": "rollover", "reason": "it rolled"})  # fmt: skip
+    show = progress_bar()
+    show(0, 1, [])
+    show(1, 1, [row])
+    assert "entry rough seed 123 episode: rollover it rolled" in capsys.readouterr().err
+
+
 def _bar_run(capsys, steps: int, pause: float) -> str:
     from zoe_env.leaderboard.runner import progress_bar
 

@@ -377,9 +377,10 @@ def test_an_untrained_agent_is_its_base_bit_for_bit_on_every_stratum_kind(tmp_pa
             assert runs[0][1] == runs[1][1], (stratum, reference)
 
 
-def test_the_zoo_starts_at_the_base_too_and_uniform_warm_up_is_refused(tmp_path):
-    """The hyperparameter files' StartAtBase callback zeroes the actor at the start of learn (as
-    rl-baselines3-zoo runs it); a warm-up of uniform random corrections is refused in one line."""
+def test_the_start_at_base_callback_zeroes_a_fresh_actor_only_and_uniform_warm_up_is_refused(tmp_path):
+    """The hyperparameter files' StartAtBase callback (the zoo passes it to learn) zeroes a fresh
+    actor when learn starts, and leaves a started one as it is (the zoo's -i continues training);
+    a warm-up of uniform random corrections is refused in one line, SB3's default included."""
     from stable_baselines3 import SAC
 
     from zoe_env.sb3_callbacks import StartAtBase
@@ -390,6 +391,16 @@ def test_the_zoo_starts_at_the_base_too_and_uniform_warm_up_is_refused(tmp_path)
     assert np.abs(model.predict(probe, deterministic=True)[0]).max() > 1e-3  # SB3's own start
     model.learn(1, callback=StartAtBase())
     assert np.all(model.predict(probe, deterministic=True)[0] == 0.0)
+    model.save(tmp_path / "started.zip")
+    again = SAC.load(tmp_path / "started.zip", env=env)
+    import torch
+
+    head = [m for m in again.policy.actor.mu.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():  # as if trained since: a callback must not wipe it
+        head.bias.fill_(0.3)
+    moved = again.predict(probe, deterministic=True)[0]
+    again.learn(1, callback=StartAtBase(), reset_num_timesteps=True)
+    assert np.abs(moved).max() > 0.1 and np.array_equal(again.predict(probe, deterministic=True)[0], moved)
     done = _train(tmp_path, "--set", "use_sde_at_warmup=false", "--timesteps", "0")
     assert done.returncode == 1 and "uniform random corrections" in done.stderr, done.stderr[-2000:]
 

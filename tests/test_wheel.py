@@ -189,6 +189,7 @@ NEEDS_AN_EXTRA = [  # a command of the base install: one line naming the extra, 
     (("emulate", "--port", "0", "--duration", "1", "--log", "e.mcap"), "viz"),
     (("replay", "log.mcap"), "viz"),
     (("bench", "--quick"), "rl"),  # SB3's vector env in its scaling study; --no-scaling runs
+    (("-q", "bench", "--quick"), "rl"),  # -q before a pass-through command is zoe's, the rest the script's
 ]
 
 

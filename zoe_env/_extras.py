@@ -13,8 +13,17 @@ INSTALL = {
 
 
 def missing(*modules: str) -> list[str]:
-    """Return the top-level modules of ``modules`` that cannot be imported here."""
-    return [m for m in modules if importlib.util.find_spec(m) is None]
+    """Return the top-level modules of ``modules`` that are not installed here.
+
+    A folder of that name without an ``__init__.py`` (a namespace package: say, a ``matplotlib/``
+    in the current folder) is not an installed package.
+    """
+    out = []
+    for m in modules:
+        spec = importlib.util.find_spec(m)
+        if spec is None or spec.origin is None:
+            out.append(m)
+    return out
 
 
 def require(extra: str, what: str, *modules: str) -> None:

@@ -90,6 +90,9 @@ def _train(argv: list[str]) -> int:
     return 0
 
 
+_VERBOSITY = {"-q": -1, "--quiet": -1, "-qq": -2, "-v": 1, "--verbose": 1, "-vv": 2}
+
+
 def _verbosity() -> argparse.ArgumentParser:
     """Return the parent parser of ``-q``/``-v``, read before or after the subcommand."""
     p = argparse.ArgumentParser(add_help=False)
@@ -148,8 +151,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering on headless machines
     argv = list(sys.argv[1:] if argv is None else argv)
     passthrough: dict[str, Callable[[list[str]], int]] = {"train": _train, "bench": _bench}
-    if argv[:1] and argv[0] in passthrough:
-        return passthrough[argv[0]](argv[1:])
+    lead = 0  # -q/-v before a pass-through command's name: read here, the rest is its script's
+    while lead < len(argv) and argv[lead] in _VERBOSITY:
+        lead += 1
+    if lead < len(argv) and argv[lead] in passthrough:
+        configure_logging(sum(_VERBOSITY[a] for a in argv[:lead]))
+        return passthrough[argv[lead]](argv[lead + 1 :])
     parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(getattr(args, "verbose", 0) - getattr(args, "quiet", 0))

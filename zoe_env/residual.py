@@ -303,8 +303,15 @@ class ScoreShaping:
     corrections are replayed, step by step, over the base on the same flat ground (a failed run
     or reference: the failure score): the board's reference is the agent's own closed loop,
     which a training step cannot run, and a correction that would turn the rover as much on flat
-    ground (a bias, noise) cancels there as it does on the board. The reward of a step is
-    ``POINTS`` x (Phi_t - Phi_t-1), so an episode's undiscounted return is 100 x (score - 1).
+    ground (a bias, noise) cancels there as it does on the board (the replay stops at the run's
+    length; zero after it). The reward of a step is ``POINTS`` x (Phi_t - Phi_t-1), so an
+    episode's undiscounted return is 100 x (that score - 1): the board's score exactly for the
+    base, and near it for corrections that do not depend on what the agent sees.
+
+    Not exact: a closed-loop agent's own reference run is not the replay; the return an
+    algorithm discounts (SAC's gamma 0.98: 2.5 s) weighs the interim Phi against the base's
+    reference far more than the last step; and an episode cut by an outer wrapper (no
+    ``info["metrics"]``) ends on the interim Phi.
     """
 
     POINTS = 100.0
@@ -406,6 +413,13 @@ class ResidualAction(
         if config.get("track", track) != track:
             raise ValueError(f"the residual's track {config['track']!r} is not the env's ({track!r})")
         self.config = ResidualConfig.from_dict({**config, "track": track}, "ResidualAction")
+        if self.config.reward == "score":
+            from zoe_env.env import ZoeEnv
+
+            if not isinstance(env.unwrapped, ZoeEnv):
+                raise ValueError(
+                    "reward='score' needs a simulated ZoeEnv: it runs the episode's reference runs"
+                )
         self.residual = Residual(self.config, float(getattr(env.unwrapped, "dt", 0.05)))
         inner = env.observation_space
         assert isinstance(inner, gym.spaces.Box)
@@ -424,10 +438,7 @@ class ResidualAction(
         if self.shaping is not None:
             if (options or {}).get("reference"):
                 raise ValueError("a residual env with reward='score' runs its reference runs itself")
-            seed_now = getattr(self.env.unwrapped, "episode_seed", None)
-            if seed_now is None:
-                raise ValueError("reward='score' needs a simulated env that names its episode_seed")
-            self.shaping.start(int(seed_now))
+            self.shaping.start(int(getattr(self.env.unwrapped, "episode_seed")))  # noqa: B009
         return self.residual.start(obs), info
 
     def step(
@@ -569,6 +580,7 @@ def start_at_base(model: Any) -> Any:
             head.bias.zero_()
     if getattr(policy, "actor_target", None) is not None:
         policy.actor_target.load_state_dict(policy.actor.state_dict())
+    model.zoe_started_at_base = True  # saved with the model: a loaded agent is not zeroed again
     return model
 
 

@@ -14,14 +14,17 @@ __all__ = ["StartAtBase"]
 
 
 class StartAtBase(BaseCallback):
-    """Zero the actor's output layer when training starts: the agent's first action is its base's.
+    """Zero the actor's output layer when a fresh agent's training starts: its first action is its base's.
 
     It runs before the first env step (the warm-up's included), so that no step of the run, nor
-    an agent saved untrained, drives anything but the base and the policy's own noise.
+    an agent saved untrained, drives anything but the base and the policy's own noise. An agent
+    already started so (``zoe_started_at_base``, saved with it: the zoo's ``-i`` continues one)
+    is left as it is.
     """
 
     def _on_training_start(self) -> None:
-        start_at_base(self.model)
+        if not getattr(self.model, "zoe_started_at_base", False):
+            start_at_base(self.model)
 
     def _on_step(self) -> bool:
         return True

@@ -228,7 +228,7 @@ def _log_suite_seed_look(sub: Any, stratum: str, seeds: list[int], shipped: dict
         try:
             log_look(suite.path, what, "asked for with --allow-suite-seeds", mine, code_version())
         except OSError as err:
-            log.warning(
+            log.error(
                 "could not log this look at %s's seeds in %s (%s); log it by hand beside the result",
                 name, looks_path(suite), err.strerror,
             )  # fmt: skip

@@ -25,8 +25,6 @@ from zoe_env.leaderboard.store import EpisodeRow, Store
 from zoe_env.leaderboard.submission import PolicyFailure, PolicyProcess, Submission
 from zoe_env.leaderboard.suite import Case, Suite
 
-log = logging.getLogger(__name__)
-
 __all__ = ["Limits", "Task", "evaluate", "plan", "run_task", "versions"]
 
 
@@ -421,16 +419,14 @@ def _evaluate_on_ray(
 
 
 def progress_bar(total_label: str = "episodes") -> Callable[[int, int, list[EpisodeRow]], None]:
-    """Return a progress callback drawing a tqdm bar (with its ETA) on stderr; failures are logged.
+    """Return a progress callback drawing a tqdm bar (with its ETA) on stderr; failures are printed.
 
     The bar counts the tasks run now (stored ones are not tasks) from the call with ``done == 0``;
     it is hidden when the ``zoe_env`` logger's level is set above INFO (``zoe -q``).
     """
     from tqdm import tqdm
-    from tqdm.contrib.logging import logging_redirect_tqdm
 
     bar: list[Any] = []
-    redirect = logging_redirect_tqdm(loggers=[logging.getLogger("zoe_env")])  # records above the bar
 
     def show(done: int, total: int, rows: list[EpisodeRow]) -> None:
         if not bar:
@@ -441,18 +437,17 @@ def progress_bar(total_label: str = "episodes") -> Callable[[int, int, list[Epis
                     disable=quiet,
                 )
             )  # fmt: skip
-            redirect.__enter__()
         for row in rows:
             if row.failure is not None:
                 kind = "reference run" if row.reference else "episode"
-                log.warning(
-                    "%s %s seed %s %s: %s %s", row.entry, row.stratum, row.seed, kind, row.failure,
-                    row.reason or "",
-                )  # fmt: skip
+                # above the bar (shown or hidden), whoever configured logging: a result, not a note
+                bar[0].write(
+                    f"  {row.entry} {row.stratum} seed {row.seed} {kind}: {row.failure} {row.reason or ''}",
+                    file=sys.stderr,
+                )
         if done:
             bar[0].update(done - bar[0].n)
         if done == total:
             bar[0].close()
-            redirect.__exit__(None, None, None)
 
     return show
