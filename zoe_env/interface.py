@@ -33,7 +33,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from zoe_env.geometry import ZOE, RoverGeometry
-from zoe_env.task import wrap_angle
+from zoe_env.kinematics import wrap_angle
 
 __all__ = [
     "DEFAULT_TRACK",

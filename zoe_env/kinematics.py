@@ -44,7 +44,14 @@ __all__ = [
     "wheel_slip",
     "wheel_velocities_2d",
     "wheel_velocities_3d",
+    "wrap_angle",
 ]
+
+
+def wrap_angle(angle: float) -> float:
+    """Return ``angle`` wrapped to [-π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
 
 # A9: below this summed height difference (m) of the two sides, Algorithm 1
 # averages the two skew estimates without weights.

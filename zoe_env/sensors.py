@@ -30,7 +30,7 @@ import numpy as np
 
 from zoe_env.geometry import ZOE, RoverGeometry
 from zoe_env.interface import RoverState
-from zoe_env.task import wrap_angle
+from zoe_env.kinematics import wrap_angle
 
 __all__ = [
     "PROFILES",

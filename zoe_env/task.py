@@ -16,17 +16,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
-if TYPE_CHECKING:
-    from zoe_env.config import EpisodeConfig
-    from zoe_env.interface import RoverState, TaskSignals
+from zoe_env.interface import RoverState, TaskSignals
+from zoe_env.kinematics import wrap_angle
 
 __all__ = [
     "FAILURES",
     "ArcPath",
     "BackendFault",
     "DrivingTask",
+    "EpisodeRules",
     "PathErrors",
     "Reading",
     "RewardWeights",
@@ -34,7 +34,6 @@ __all__ = [
     "Truth",
     "reward_terms",
     "rolled_over",
-    "wrap_angle",
 ]
 
 # Every way an episode can end other than completing its path (info["failure"]).
@@ -44,11 +43,6 @@ FAILURES = ("rollover", "stuck", "timeout", "left_map", "physics_error", "link_l
 # suite drives (the rougher preset tilts Zoë by 30° at most, measured here) and short of the
 # chassis lying on its side.
 _ROLLOVER_UP_Z = math.cos(math.radians(60.0))
-
-
-def wrap_angle(angle: float) -> float:
-    """Return ``angle`` wrapped to [-π, π)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def rolled_over(roll: float, pitch: float) -> bool:
@@ -204,6 +198,21 @@ class _Episode:
     errors: PathErrors | None = None
 
 
+class EpisodeRules(Protocol):
+    """What the task reads of an episode's configuration (:class:`zoe_env.config.EpisodeConfig`)."""
+
+    @property
+    def length(self) -> float: ...
+    @property
+    def max_time(self) -> float | None: ...
+    @property
+    def stuck_time(self) -> float: ...
+    @property
+    def stuck_distance(self) -> float: ...
+    @property
+    def reward(self) -> RewardWeights: ...
+
+
 class DrivingTask:
     """The task of one rover: reset it with the command, then step it with each reading.
 
@@ -215,7 +224,7 @@ class DrivingTask:
     backends' own endings, ``"physics_error"`` and ``"link_lost"``, come through :meth:`abort`.
     """
 
-    def __init__(self, episode: EpisodeConfig, dt: float) -> None:
+    def __init__(self, episode: EpisodeRules, dt: float) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be a finite control period > 0 s, got {dt!r}")
         self.episode = episode
@@ -231,8 +240,6 @@ class DrivingTask:
 
     def reset(self, speed: float, turn_radius: float, state: RoverState, truth: Truth | None) -> StepOutcome:
         """Start an episode commanding ``speed`` (m/s) along ``turn_radius`` (m) from this reading."""
-        from zoe_env.interface import TaskSignals
-
         self.speed = float(speed)
         self._observed = ArcPath(0.0, 0.0, turn_radius)
         self._scored = ArcPath(0.0, 0.0, turn_radius)
@@ -263,8 +270,6 @@ class DrivingTask:
         self, state: RoverState, truth: Truth | None, scaled_action: list[float], clipped: bool
     ) -> StepOutcome:
         """Advance the task by one control step ending at this reading, after ``scaled_action``."""
-        from zoe_env.interface import TaskSignals
-
         assert self._observed is not None, "DrivingTask.step() before reset()"
         run, ep = self._run, self.episode
         observed = _errors(self._observed, self._observed_origin, state.x, state.y, state.yaw)
