@@ -19,7 +19,6 @@ DIR receives the agent (``residual.toml``, ``model.zip``, ``vecnormalize.pkl``),
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import time
 from pathlib import Path
@@ -27,7 +26,6 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 SHIPPED_CONFS = {path.stem: path for path in sorted((HERE / "hyperparams").glob("*.yml"))}
-RL_EXTRA = "pip install torch==2.13.0 'zoe-env[rl]' (the CPU build of torch first)"
 # tuning seeds (zoe_env.leaderboard.suite.TUNING_BASES["agents_validation"]), replayed at every
 # evaluation, so that the points of a learning curve compare
 VALIDATION_SEEDS = tuple(range(100_000, 100_008))
@@ -283,9 +281,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     if args.out is None:
         raise SystemExit("zoe train: --out DIR is required: the folder the agent goes to")
-    missing = [m for m in ("yaml", "stable_baselines3", "torch") if importlib.util.find_spec(m) is None]
-    if missing:
-        raise SystemExit(f"zoe train needs {', '.join(missing)}, of the rl extra: {RL_EXTRA}")
+    from zoe_env._extras import require
+
+    require("rl", "zoe train", "yaml", "stable_baselines3", "torch")
     conf_path(args.conf)  # a bad --conf is refused before anything is built
     out = train(args)
     print(f"zoe train: the agent is in {out}")
