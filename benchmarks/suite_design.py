@@ -107,22 +107,19 @@ def measure(db: str | Path, per_stratum: int = 16) -> dict[str, Any]:
 
     suite = on_tuning_seeds(load_suite(), TUNING_BASES["audit"], per_stratum)
     subs = [parse_submission(s) for s in default_specs()]
-    store = Store(db)
-    versions = [
-        v
-        for (v,) in store._db.execute(
-            "SELECT DISTINCT suite_version FROM episodes_v1 WHERE purpose='evaluate'"
-        )
-    ]
-    # the newest version holding every episode (a rule's change moves the version, not the rows)
-    by_version = {v: store.rows(v, None, purpose="evaluate") for v in versions}
-    store.close()
     keys = {(ep.stratum, ep.case, ep.seed) for ep in suite.episodes()}
-    rows: list[dict[str, Any]] = []
-    for v in sorted(by_version, key=lambda v: -len(by_version[v])):
-        rows = [r for r in by_version[v] if (r["stratum"], r["case_name"], r["seed"]) in keys]
-        if rows:
-            break
+    store = Store(db)
+    # the version holding the most of these episodes (a rule's change moves the version, not the rows)
+    held = [
+        [
+            r
+            for r in store.rows(v, None, purpose="evaluate")
+            if (r["stratum"], r["case_name"], r["seed"]) in keys
+        ]
+        for v in store.suite_versions(purpose="evaluate")
+    ]
+    store.close()
+    rows = max(held, key=len, default=[])
     if not rows:
         raise SystemExit(
             f"{db} holds no episode of {suite.name} on the audit's tuning seeds: collect them first"

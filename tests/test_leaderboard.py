@@ -318,6 +318,8 @@ def test_rows_of_other_seeds_or_versions_are_never_ranked(tmp_path):
     evaluate(plan([sub], suite, store, [("flat", case, 1200050)], purpose="evaluate"), store, workers=1)
     rows = store.rows(suite.version)
     assert all(r["purpose"] == "suite" for r in rows) and all(r["seed"] != 1200050 for r in rows)
+    assert store.suite_versions() == store.suite_versions("evaluate") == [suite.version]
+    assert store.suite_versions("audit") == [] and store.suite_versions(None) == [suite.version]
     report = rep.build_report(suite, rows, [sub])
     assert report["tracks"]["feedforward"]["entries"][0]["strata"]["flat"]["n"] == 2
     other = dataclasses.replace(suite, version="tiny-test+another")

@@ -180,6 +180,16 @@ class Store:
             self._db.execute("BEGIN IMMEDIATE")
             self._db.execute(f"INSERT OR REPLACE INTO episodes_v1 ({columns}) VALUES ({marks})", data)
 
+    def suite_versions(self, purpose: str | None = "suite") -> list[str]:
+        """Return the suite versions the store holds episodes of (of ``purpose``; None: any)."""
+        if purpose is None:
+            cur = self._db.execute("SELECT DISTINCT suite_version FROM episodes_v1")
+        else:
+            cur = self._db.execute(
+                "SELECT DISTINCT suite_version FROM episodes_v1 WHERE purpose=?", (purpose,)
+            )
+        return sorted(v for (v,) in cur)
+
     def rows(
         self, suite_version: str, entries: dict[str, str] | None = None, purpose: str | None = "suite"
     ) -> list[dict[str, Any]]:
