@@ -50,7 +50,8 @@ def _episodes(per_stratum: int) -> list[tuple[str, str, dict[str, Any], int]]:
 
 
 def _residual_kwargs(track: str) -> dict[str, Any]:
-    sys.path.insert(0, str(HERE))
+    if str(HERE) not in sys.path:  # once a worker: every episode's job asks
+        sys.path.insert(0, str(HERE))
     from train_residual import conf_path, load_hyperparams, residual_kwargs
 
     return residual_kwargs(load_hyperparams(conf_path(CONFS[track]), "ZoeRough-v1"))
