@@ -14,6 +14,14 @@ Seeds: every training episode's seed is drawn from the training range (0-99,999)
 (:data:`VALIDATION_SEEDS`) at every evaluation. The leaderboard's evaluation range is never met.
 DIR receives the agent (``residual.toml``, ``model.zip``, ``vecnormalize.pkl``), SB3's
 ``evaluations.npz`` (the learning curve) and ``train.json`` (what ran, and how long).
+
+Checkpoints: every ``--checkpoint-freq`` env steps SB3's ``CheckpointCallback`` writes the model,
+its replay buffer and its normalisation statistics to ``DIR/checkpoints``, then a marker naming
+them (a checkpoint without its marker was cut off mid-write and is never read); the last two are
+kept. ``--resume`` continues a run stopped at any moment from its last complete checkpoint, to
+``--timesteps`` (the same, or more to extend it); the learning curve keeps its points up to that
+checkpoint. A resumed run is not bitwise the uninterrupted one: the episode under way restarts,
+and the training seeds are drawn afresh from the run's seed and the checkpoint's step.
 """
 
 from __future__ import annotations
@@ -112,8 +120,41 @@ def base_return(conf: str | Path, env_id: str = "ZoeRough-v1") -> float:
     return float(np.mean(returns))
 
 
+CHECKPOINT_PREFIX = "rl_model"  # SB3's CheckpointCallback's default file names
+KEPT_CHECKPOINTS = 2  # the latest complete ones; older ones are removed as new ones land
+
+
+def _checkpoint_files(folder: Path, steps: int) -> dict[str, Path]:
+    """Return the files of the checkpoint at ``steps`` (SB3's names) and its marker."""
+    stem = f"{CHECKPOINT_PREFIX}_{{}}{steps}_steps"
+    return {
+        "model": folder / (stem.format("") + ".zip"),
+        "replay_buffer": folder / (stem.format("replay_buffer_") + ".pkl"),
+        "vecnormalize": folder / (stem.format("vecnormalize_") + ".pkl"),
+        "marker": folder / (stem.format("") + ".json"),
+    }
+
+
+def latest_checkpoint(folder: Path) -> dict[str, Any] | None:
+    """Return the marker of the last complete checkpoint in ``folder`` (its files under "files"), or None."""
+    best: dict[str, Any] | None = None
+    for marker in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.json"):
+        try:
+            record = json.loads(marker.read_text(encoding="utf-8"))
+            steps = int(record["num_timesteps"])
+        except (ValueError, KeyError, TypeError):
+            continue  # not one of ours
+        files = _checkpoint_files(folder, steps)
+        if files["marker"] != marker or not files["model"].is_file():
+            continue
+        if best is None or steps > best["num_timesteps"]:
+            best = {**record, "files": files}
+    return best
+
+
 def train(args: argparse.Namespace) -> Path:
-    """Train one agent; return its folder."""
+    """Train one agent (or continue one from its last checkpoint: ``args.resume``); return its folder."""
+    import numpy as np
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import EvalCallback
     from stable_baselines3.common.monitor import Monitor
@@ -160,6 +201,19 @@ def train(args: argparse.Namespace) -> Path:
                 "set learning_starts: 0, or (SAC) use_sde: true and use_sde_at_warmup: true"
             )
     out = Path(args.out)
+    checkpoints = out / "checkpoints"
+    resumed = latest_checkpoint(checkpoints) if checkpoints.is_dir() else None
+    if args.resume and resumed is None:
+        raise SystemExit(f"zoe train: --resume: no complete checkpoint in {checkpoints}")
+    if not args.resume and resumed is not None:
+        raise SystemExit(
+            f"zoe train: {out} holds a run checkpointed at step {resumed['num_timesteps']}: "
+            "--resume continues it; another --out starts a new one"
+        )
+    if resumed is not None and resumed.get("seed") != args.seed:
+        raise SystemExit(
+            f"zoe train: --resume: the run in {out} has seed {resumed.get('seed')}, not {args.seed}"
+        )
     out.mkdir(parents=True, exist_ok=True)
     # the validation env first, in this process: a bad residual config raises here, not in a worker
     eval_env = DummyVecEnv([lambda: Monitor(make_env(args.env, env_kwargs, wrapper, False))])
@@ -167,10 +221,19 @@ def train(args: argparse.Namespace) -> Path:
     # one process per env (the zoo's --vec-env subproc): the envs step in parallel, on both cores;
     # fork: the factories close over this script's functions (Linux, as the project's physics)
     subproc = args.vec_env == "subproc" and n_envs > 1
-    train_env = SubprocVecEnv(factories, start_method="fork") if subproc else DummyVecEnv(factories)
-    train_env.seed(args.seed)
+    train_env: Any = SubprocVecEnv(factories, start_method="fork") if subproc else DummyVecEnv(factories)
+    done_before = 0 if resumed is None else int(resumed["num_timesteps"])
+    # a resumed run draws new training episodes, not the first ones again
+    train_env.seed(
+        args.seed
+        if resumed is None
+        else int(np.random.SeedSequence([args.seed, done_before]).generate_state(1)[0])
+    )
     if normalize:
-        train_env = VecNormalize(train_env, norm_obs=True, norm_reward=False)
+        if resumed is not None and resumed["files"]["vecnormalize"].is_file():
+            train_env = VecNormalize.load(str(resumed["files"]["vecnormalize"]), train_env)
+        else:
+            train_env = VecNormalize(train_env, norm_obs=True, norm_reward=False)
         eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
 
     class _SameValidationEpisodes(EvalCallback):
@@ -189,13 +252,34 @@ def train(args: argparse.Namespace) -> Path:
         deterministic=True,
         verbose=0,
     )
-    # the untrained agent is its base, bit for bit: a zero correction until training moves it (the
-    # file's StartAtBase callback does it again at the start of learn, as it does under the zoo)
-    model = start_at_base(algo(env=train_env, seed=args.seed, verbose=0, device="cpu", **hyper))
+    callbacks.append(evaluations)
+    if resumed is None:
+        # the untrained agent is its base, bit for bit: a zero correction until training moves it
+        # (the file's StartAtBase callback does it again at the start of learn, as under the zoo)
+        model = start_at_base(algo(env=train_env, seed=args.seed, verbose=0, device="cpu", **hyper))
+        seconds_before = 0.0
+    else:
+        files = resumed["files"]
+        model = algo.load(str(files["model"]), env=train_env, device="cpu")
+        if hasattr(model, "load_replay_buffer") and files["replay_buffer"].is_file():
+            model.load_replay_buffer(str(files["replay_buffer"]))
+        seconds_before = float(resumed["seconds"])
+        _keep_curve_until(evaluations, out / "evaluations.npz", done_before)
+    if args.checkpoint_freq:
+        callbacks.append(
+            _checkpoint_callback(
+                args.checkpoint_freq, n_envs, checkpoints, args.seed, normalize, seconds_before
+            )
+        )
     start = time.monotonic()
-    if n_timesteps:
-        model.learn(n_timesteps, callback=[*callbacks, evaluations], progress_bar=args.progress_bar)
-    seconds = time.monotonic() - start
+    if n_timesteps > done_before:
+        model.learn(
+            n_timesteps - done_before,
+            callback=callbacks,
+            progress_bar=args.progress_bar,
+            reset_num_timesteps=resumed is None,
+        )
+    seconds = seconds_before + time.monotonic() - start
     model.save(str(out / "model.zip"))
     if normalize:
         train_env.save(str(out / "vecnormalize.pkl"))  # type: ignore[union-attr]
@@ -210,6 +294,7 @@ def train(args: argparse.Namespace) -> Path:
         "n_envs": n_envs,
         "vec_env": "subproc" if subproc else "dummy",
         "seconds": round(seconds, 1),
+        "resumed_at": done_before or None,
         "threads": args.threads,
         "validation_seeds": list(VALIDATION_SEEDS),
         "hyperparameters": {k: v for k, v in hyper.items() if k != "policy_kwargs"},
@@ -221,6 +306,63 @@ def train(args: argparse.Namespace) -> Path:
     train_env.close()
     eval_env.close()
     return out
+
+
+def _checkpoint_callback(
+    every: int, n_envs: int, folder: Path, seed: int, normalize: bool, seconds: float
+) -> Any:
+    """Return SB3's CheckpointCallback writing a marker after its files (see the module's doc);
+    ``seconds``: the training time before this process, added to the markers' clock."""
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    started = time.monotonic()
+
+    class Marked(CheckpointCallback):
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq:
+                return True
+            super()._on_step()  # the model, its replay buffer, its VecNormalize
+            steps = self.num_timesteps
+            files = _checkpoint_files(folder, steps)
+            record = {
+                "num_timesteps": steps,
+                "seed": seed,
+                "seconds": round(seconds + time.monotonic() - started, 1),
+            }
+            temporary = files["marker"].with_name(files["marker"].name + ".tmp")
+            temporary.write_text(json.dumps(record) + "\n", encoding="utf-8")
+            temporary.replace(files["marker"])  # atomic: a marker is whole or absent
+            _prune(folder)
+            return True
+
+    return Marked(
+        save_freq=max(1, every // n_envs),
+        save_path=str(folder),
+        name_prefix=CHECKPOINT_PREFIX,
+        save_replay_buffer=True,
+        save_vecnormalize=normalize,
+    )
+
+
+def _prune(folder: Path) -> None:
+    """Remove all but the last KEPT_CHECKPOINTS complete checkpoints."""
+    marked = sorted(int(p.name.split("_")[-2]) for p in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.json"))
+    for steps in marked[:-KEPT_CHECKPOINTS]:
+        for path in _checkpoint_files(folder, steps).values():
+            path.unlink(missing_ok=True)
+
+
+def _keep_curve_until(evaluations: Any, path: Path, steps: int) -> None:
+    """Start ``evaluations`` (SB3's EvalCallback) from the learning curve in ``path`` up to ``steps``."""
+    import numpy as np
+
+    if not path.is_file():
+        return
+    with np.load(path) as curve:
+        keep = curve["timesteps"] <= steps
+        evaluations.evaluations_timesteps = [int(t) for t in curve["timesteps"][keep]]
+        evaluations.evaluations_results = [list(r) for r in curve["results"][keep]]
+        evaluations.evaluations_length = [list(n) for n in curve["ep_lengths"][keep]]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -254,8 +396,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--vec-env", choices=("subproc", "dummy"), default="subproc",
         help="the training envs in processes of their own (default) or in this one",
     )  # fmt: skip
+    p.add_argument(
+        "--checkpoint-freq", type=int, default=10_000,
+        help="env steps between checkpoints in DIR/checkpoints (default 10000; 0: none)",
+    )  # fmt: skip
+    p.add_argument(
+        "--resume", action="store_true",
+        help="continue the run in --out from its last complete checkpoint, to --timesteps",
+    )  # fmt: skip
     p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.checkpoint_freq < 0:
+        p.error(f"--checkpoint-freq must be >= 0 env steps, got {args.checkpoint_freq}")
+    return args
 
 
 def conf_path(conf: str) -> Path:

@@ -280,6 +280,74 @@ def test_zoe_train_refuses_a_seed_outside_its_range(tmp_path):
         assert done.returncode != 0 and "--seed must be in [0, 2147483647]" in done.stderr
 
 
+def test_a_training_run_killed_at_any_moment_resumes_from_its_last_complete_checkpoint(tmp_path):
+    import os
+    import signal
+    import time
+
+    from stable_baselines3 import SAC
+
+    sys.path.insert(0, str(ROOT / "agents"))
+    try:
+        from train_residual import latest_checkpoint
+    finally:
+        sys.path.remove(str(ROOT / "agents"))
+    folder = tmp_path / "agent"
+    args = [sys.executable, str(ROOT / "agents" / "train_residual.py"), "--out", str(folder)]
+    args += ["--timesteps", "600", "--eval-freq", "100", "--eval-episodes", "1", "--no-progress-bar"]
+    args += ["--checkpoint-freq", "100", "--set", "learning_starts=50", "--seed", "5"]
+    run = subprocess.Popen(args, cwd=ROOT, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while (
+            latest_checkpoint(folder / "checkpoints") is None
+            or (latest_checkpoint(folder / "checkpoints") or {})["num_timesteps"] < 200
+        ):
+            assert run.poll() is None, run.stderr.read() if run.stderr else ""
+            assert time.monotonic() < deadline, "no checkpoint in 300 s"
+            time.sleep(0.05)
+        time.sleep(0.7)  # somewhere in the next steps, a checkpoint's files perhaps half written
+    finally:
+        os.killpg(run.pid, signal.SIGKILL)
+        run.wait()
+    assert not (folder / "train.json").exists()  # it was cut off, not finished
+    last = latest_checkpoint(folder / "checkpoints")
+    assert last is not None and 200 <= last["num_timesteps"] < 600
+    at = last["num_timesteps"]
+    again = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode != 0 and f"checkpointed at step {at}: --resume continues it" in again.stderr
+    other = subprocess.run(
+        [*args[:-1], "6", "--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600
+    )
+    assert other.returncode != 0 and "has seed 5, not 6" in other.stderr
+    saved = SAC.load(str(last["files"]["model"]), device="cpu")
+    weights = {k: v.clone() for k, v in saved.policy.actor.state_dict().items()}
+    assert saved.num_timesteps == at and getattr(saved, "zoe_started_at_base", False)  # not zeroed again
+    assert any(float(v.abs().sum()) > 0 for k, v in weights.items() if k.startswith("mu."))  # it learnt
+    from zoe_env.sb3_callbacks import StartAtBase
+
+    start = StartAtBase()
+    start.init_callback(saved)
+    start.on_training_start({}, {})  # what the resumed run's file callback does first
+    for key, value in saved.policy.actor.state_dict().items():
+        assert value.equal(weights[key]), key  # a resumed agent is not zeroed back to its base
+
+    done = subprocess.run([*args, "--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads((folder / "train.json").read_text())
+    assert record["resumed_at"] == at and record["timesteps"] == 600
+    final = SAC.load(str(folder / "model.zip"), device="cpu")
+    assert final.num_timesteps == 600
+    final.load_replay_buffer(str(latest_checkpoint(folder / "checkpoints")["files"]["replay_buffer"]))
+    # the steps before the cut and after it, less one vector step a checkpoint: SB3 calls its
+    # callbacks before it stores the step's transition (so the resume lost one, the last holds one less)
+    assert final.replay_buffer.size() * final.n_envs == 600 - 2 * final.n_envs
+    with np.load(folder / "evaluations.npz") as curve:
+        steps = list(curve["timesteps"])
+    assert steps == sorted(set(steps)) and steps[0] == 100 and steps[-1] == 600  # one curve, no gap
+    assert len(list((folder / "checkpoints").glob("*_steps.json"))) == 2  # the last two kept
+
+
 def test_a_residual_policy_drives_the_rover_over_the_link():
     from zoe_env.hardware import ZoeHardwareEnv
     from zoe_env.hardware.emulator import RoverEmulator
