@@ -48,6 +48,12 @@ def add_leaderboard_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--plots", metavar="DIR", help="write the per-stratum scores and profiles as PNGs")
     p.add_argument("--html", metavar="PATH", help="write the report as one self-contained web page")
+    p.add_argument(
+        "--against",
+        metavar="SPEC",
+        help="decide the one --entry against this entry alone: rounds of one episode a stratum until "
+        "a sequential paired test decides each track or the suite runs out (no ranking, no audit)",
+    )
     _add_common(p)
 
 
@@ -157,6 +163,8 @@ def leaderboard_main(args: argparse.Namespace) -> int:
             require("viz", f"--{flag}", "matplotlib")
     if args.ray:
         require("cluster", "--ray", "ray")
+    if args.against is not None:
+        return against_main(args)
     try:
         suite = load_suite(args.suite)
         specs = [entry_spec(s) for s in args.entry] or default_specs(args.all)
@@ -213,6 +221,108 @@ def leaderboard_main(args: argparse.Namespace) -> int:
     if args.quick:
         report = rep.smoke(report)  # every output says so, and none ranks
     _write(report, args)
+    return 0
+
+
+def against_main(args: argparse.Namespace) -> int:
+    """Decide one entry against another on each shared track, round by round (``--against``)."""
+    import json
+
+    from zoe_env.leaderboard.entries import entry_spec
+    from zoe_env.leaderboard.report import entry_track
+    from zoe_env.leaderboard.runner import Limits, evaluate, plan, progress_bar
+    from zoe_env.leaderboard.sequential import BOUNDARY_SHAPE, SEQUENTIAL_ALPHA, decide, rounds
+    from zoe_env.leaderboard.store import Store
+    from zoe_env.leaderboard.submission import parse_submission
+    from zoe_env.leaderboard.suite import load_suite
+
+    unused = [f"--{f}" for f in ("markdown", "readme", "plots", "html", "all", "quick") if getattr(args, f)]
+    if unused:
+        raise SystemExit(f"zoe: --against decides one pair and writes no report: drop {' '.join(unused)}")
+    if len(args.entry) != 1:
+        raise SystemExit(f"zoe: --against needs exactly one --entry to decide, got {len(args.entry)}")
+    try:
+        suite = load_suite(args.suite)
+        sub, other = (parse_submission(entry_spec(s)) for s in (args.entry[0], args.against))
+    except (ValueError, OSError) as err:
+        raise SystemExit(f"zoe: {err}") from None
+    if sub.name == other.name:
+        raise SystemExit(f"zoe: --entry and --against are both named {sub.name!r}")
+    tracks = [t for t in sub.scored_tracks(suite.tracks) if t in other.scored_tracks(suite.tracks)]
+    if not tracks:
+        raise SystemExit(f"zoe: {sub.name} and {other.name} share no track of {suite.name}")
+    dealt = rounds(suite.episodes())
+    try:
+        decide([0.0], len(dealt))  # a suite too small to decide anything is refused before it runs
+    except ValueError as err:
+        raise SystemExit(f"zoe: suite {suite.name}: {err}") from None
+    print(_header(suite), flush=True)
+    store = Store(args.db)
+    limits = Limits(step=args.step_timeout, episode=args.episode_timeout)
+    differences: dict[str, list[float]] = {t: [] for t in tracks}
+    decisions: dict[str, Any] = {}
+    ran = 0
+    for k, batch in enumerate(dealt):
+        open_tracks = [t for t in tracks if t not in decisions]
+        if not open_tracks:
+            break
+        episodes = [(ep.stratum, suite.case(ep.stratum, ep.case), ep.seed) for ep in batch]
+        tasks = plan([sub, other], suite, store, episodes, tracks=open_tracks)
+        try:
+            ran += evaluate(
+                tasks, store, args.workers, limits, progress_bar(f"round {k + 1}/{len(dealt)}"), args.ray
+            )
+        except ValueError as err:
+            raise SystemExit(f"zoe: {err}") from None
+        rows = store.rows(
+            suite.version, {sub.name: sub.code_hash, other.name: other.code_hash}, purpose="suite"
+        )
+        for track in open_tracks:
+            scores = [
+                entry_track(suite, track, s, [r for r in rows if r["entry"] == s.name], batch)
+                for s in (sub, other)
+            ]
+            if scores[0] is None or scores[1] is None:
+                raise SystemExit(
+                    f"zoe: round {k + 1} on {track}: an episode's rows are missing from {store.path}"
+                )
+            differences[track].append(100.0 * float((scores[0]["scores"] - scores[1]["scores"]).mean()))
+            decision = decide(differences[track], len(dealt))
+            if decision.final:
+                decisions[track] = decision
+    store.close()
+    out = {}
+    for track in tracks:
+        d = decisions[track]
+        words = {
+            "better": f"{sub.name} is better",
+            "worse": f"{sub.name} is worse",
+            "undecided": "undecided: the suite ran out before the test could tell them apart",
+        }[d.verdict]
+        print(
+            f"{track}: {sub.name} - {other.name} = {d.difference:+.1f} points "
+            f"[{d.low:+.1f}, {d.high:+.1f}] after {d.rounds_run} of {d.max_rounds} rounds "
+            f"({d.rounds_run * len(dealt[0])} episodes): {words}"
+        )
+        out[track] = {
+            "entry": sub.name,
+            "against": other.name,
+            "verdict": d.verdict,
+            "difference": d.difference,
+            "interval": [d.low, d.high],
+            "rounds_run": d.rounds_run,
+            "max_rounds": d.max_rounds,
+            "differences": differences[track],
+        }
+    print(
+        f"Sequential paired t test over rounds of one episode a stratum (O'Brien-Fleming-type boundary, "
+        f"shape {BOUNDARY_SHAPE:g}), alpha {SEQUENTIAL_ALPHA} two-sided per track, the interval a repeated "
+        f"confidence interval; {ran} tasks run now, every other episode taken from {store.path}."
+    )
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"suite": suite.version, "alpha": SEQUENTIAL_ALPHA, "tracks": out}, fh, indent=1)
+            fh.write("\n")
     return 0
 
 
