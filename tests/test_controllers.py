@@ -15,7 +15,7 @@ from zoe_env import interface, kinematics
 from zoe_env.controllers import Kinematic2D, Kinematic3D
 from zoe_env.geometry import ZOE
 from zoe_env.interface import RoverState, TaskSignals
-from zoe_env.sensors import roll_inferred_height
+from zoe_env.kinematics import roll_inferred_height
 
 HELD_OUT_SEEDS = range(10_000, 10_050)  # never used for tuning anything here
 

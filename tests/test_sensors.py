@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from zoe_env.geometry import ZOE
+from zoe_env.kinematics import roll_inferred_height
 from zoe_env.sensors import (
     PROFILES,
     RawReading,
     SensingConfig,
     SensorModel,
-    roll_inferred_height,
     sensing_config,
 )
 
@@ -84,12 +84,12 @@ def test_ideal_reports_the_truth_exactly():
 
 def test_the_levelled_start_attitude_has_the_true_tilt_and_no_heading():
     from zoe_env.kinematics import body_rotation
-    from zoe_env.sensors import _tilt
+    from zoe_env.sensors import level_attitude
 
     c = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # paper <- MuJoCo axes
     for gamma, beta in ((0.2, -0.13), (-0.4, 0.3), (0.0, 0.0)):
         expected = c.T @ body_rotation(gamma, beta, 0.0) @ c
-        np.testing.assert_allclose(np.array(_tilt(gamma, beta)).reshape(3, 3), expected, atol=1e-15)
+        np.testing.assert_allclose(np.array(level_attitude(gamma, beta)).reshape(3, 3), expected, atol=1e-15)
 
 
 def test_heading_drift_of_a_rover_at_rest_matches_its_gyro():

@@ -27,13 +27,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from zoe_env import interface, kinematics
-from zoe_env.geometry import ZOE, RoverGeometry
-from zoe_env.sensors import roll_inferred_height
+from zoe_env.geometry import RIM_ACCEL_LIMIT, ZOE, RoverGeometry
+from zoe_env.kinematics import roll_inferred_height
 
 __all__ = ["HeadingPI", "Kinematic2D", "Kinematic3D", "PurePursuit", "Stanley"]
 
 FloatArray = NDArray[np.float64]
-DEFAULT_ACCEL_LIMIT = 0.5  # m/s² of rim speed (chosen by measurement here; see module docstring)
 DEFAULT_CONTROL_DT = 0.05  # s: the envs' default 20 Hz control rate
 
 
@@ -55,7 +54,7 @@ class _State:
 class _Base:
     geometry: RoverGeometry = ZOE
     kp: float | None = None
-    accel_limit: float | None = DEFAULT_ACCEL_LIMIT  # m/s² per wheel; None: no limit
+    accel_limit: float | None = RIM_ACCEL_LIMIT  # m/s² per wheel; None: no limit
     dt: float = DEFAULT_CONTROL_DT  # s, the env's control period (env.unwrapped.dt)
     _states: list[_State] = field(default_factory=list, init=False, repr=False)
 

@@ -6,7 +6,7 @@ leaderboard's stored results.
 
 from __future__ import annotations
 
-from zoe_env.interface import _LAYOUTS, _POSE_FIELDS, OBS_FIELDS, TRACKS
+from zoe_env.interface import OBS_FIELDS, POSE_FIELDS, TRACKS, obs_size
 
 __all__ = ["observation_markdown"]
 
@@ -38,9 +38,9 @@ def observation_markdown() -> str:
         "| field | unit | what it is | on the rover | under `ideal` |",
         "|---|---|---|---|---|",
     ]
-    for f in _POSE_FIELDS:
+    for f in POSE_FIELDS:
         lines.append(f"| `{f.name}` | {f.unit} | {f.doc} | {f.rover} | {f.ideal} |")
-    sizes = ", ".join(f"`{t}` {_LAYOUTS[t].size}" for t in TRACKS)
+    sizes = ", ".join(f"`{t}` {obs_size(t)}" for t in TRACKS)
     lines += [
         "",
         f"Sizes: {sizes} values; a policy tells the tracks apart by the size (`track_of`). The body rates",

@@ -151,9 +151,9 @@ def _quaternion(matrix: Sequence[float]) -> tuple[float, float, float, float]:
 
 def _attitude(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
     """Return the rotation (MuJoCo axes, row-major) of the paper's roll, pitch and yaw."""
-    from zoe_env.sensors import _tilt
+    from zoe_env.sensors import level_attitude
 
-    t = np.asarray(_tilt(roll, pitch)).reshape(3, 3)
+    t = np.asarray(level_attitude(roll, pitch)).reshape(3, 3)
     c, s = math.cos(yaw), math.sin(yaw)
     rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return tuple((rz @ t).ravel().tolist())

@@ -19,7 +19,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["ZOE", "RoverGeometry"]
+__all__ = ["RIM_ACCEL_LIMIT", "ZOE", "RoverGeometry"]
+
+# m/s² of rim acceleration per wheel: the controllers' default and the link's safety limit. The
+# paper modelled acceleration limits without giving them; 0.5 is measured here (without it a step
+# from rest spins the wheels: assets/zoe/README.md, "The controllers' acceleration limit").
+RIM_ACCEL_LIMIT = 0.5
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ __all__ = [
     "DEFAULT_TRACK",
     "OBS_FIELDS",
     "OBS_SIZE",
+    "POSE_FIELDS",
     "STATE_FIELDS",
     "TRACKS",
     "ObsField",
@@ -152,7 +153,7 @@ OBS_FIELDS: tuple[ObsField, ...] = (
 
 # The pose estimate the rover sends beside its sensor fields (the wire's STATE): the
 # odometry-frame position, from which the path errors are computed.
-_POSE_FIELDS = (
+POSE_FIELDS = (
     ObsField(
         "x", 1, -math.inf, math.inf, "m", "sensor", (), "position estimate, odometry frame: ahead at reset",
         "dead-reckoned from the wheel and steer encoders and the gyro's yaw", "the true position",
@@ -162,7 +163,7 @@ _POSE_FIELDS = (
         "dead-reckoned from the wheel and steer encoders and the gyro's yaw", "the true position",
     ),
 )  # fmt: skip
-STATE_FIELDS: tuple[ObsField, ...] = tuple(f for f in OBS_FIELDS if f.source == "sensor") + _POSE_FIELDS
+STATE_FIELDS: tuple[ObsField, ...] = tuple(f for f in OBS_FIELDS if f.source == "sensor") + POSE_FIELDS
 _ANGLES = frozenset(("roll", "yaw", "heading_error"))
 
 

@@ -39,6 +39,7 @@ __all__ = [
     "body_rotation",
     "compensated_steer_angles",
     "nominal_steer_angle",
+    "roll_inferred_height",
     "slope_scale",
     "wheel_contact_points",
     "wheel_slip",
@@ -675,3 +676,17 @@ def wheel_slip(v_center: float, omega_enc: float, geometry: RoverGeometry = ZOE)
     if abs(rim) < MIN_RIM_SPEED:
         raise ValueError(f"wheel_slip is undefined for a stopped wheel (omega_enc={omega_enc!r} rad/s)")
     return (1.0 - v_center / rim) * 100.0
+
+
+def roll_inferred_height(gamma: float, phi_front: float, geometry: RoverGeometry = ZOE) -> float:
+    """Return the robot origin's height (m) above flat ground inferred from roll alone.
+
+    The paper's experiments inferred Δh_robot from axle roll "assuming only positive obstacles":
+    each axle's lower wheel stays on the ground, so its joint stands (B/2)|sin ρ| + (D + Rw) cos ρ
+    high, with ρ = γ ± φ the axle's roll against the ground; the origin is midway between the two
+    joints.
+    """
+    h = 0.0
+    for rho in (gamma + phi_front, gamma - phi_front):
+        h += 0.5 * geometry.axle_width * abs(math.sin(rho)) + geometry.joint_to_contact * math.cos(rho)
+    return 0.5 * h

@@ -30,14 +30,14 @@ import numpy as np
 
 from zoe_env.geometry import ZOE, RoverGeometry
 from zoe_env.interface import RoverState
-from zoe_env.kinematics import wrap_angle
+from zoe_env.kinematics import roll_inferred_height, wrap_angle
 
 __all__ = [
     "PROFILES",
     "RawReading",
     "SensingConfig",
     "SensorModel",
-    "roll_inferred_height",
+    "level_attitude",
     "sensing_config",
 ]
 
@@ -164,20 +164,6 @@ def sensing_config(value: SensingConfig | Mapping[str, Any] | str | None) -> Sen
     return replace(base, **overrides)
 
 
-def roll_inferred_height(gamma: float, phi_front: float, geometry: RoverGeometry = ZOE) -> float:
-    """Return the robot origin's height (m) above flat ground inferred from roll alone.
-
-    The paper's experiments inferred Δh_robot from axle roll "assuming only positive obstacles":
-    each axle's lower wheel stays on the ground, so its joint stands (B/2)|sin ρ| + (D + Rw) cos ρ
-    high, with ρ = γ ± φ the axle's roll against the ground; the origin is midway between the two
-    joints.
-    """
-    h = 0.0
-    for rho in (gamma + phi_front, gamma - phi_front):
-        h += 0.5 * geometry.axle_width * abs(math.sin(rho)) + geometry.joint_to_contact * math.cos(rho)
-    return 0.5 * h
-
-
 @dataclass(frozen=True, slots=True)
 class RawReading:
     """The exact values the rover's sensors sense at one instant: the simulator's truth.
@@ -255,7 +241,7 @@ def _level(yaw: float, rotation: tuple[float, ...]) -> tuple[float, ...]:
     )
 
 
-def _tilt(gamma: float, beta: float) -> tuple[float, ...]:
+def level_attitude(gamma: float, beta: float) -> tuple[float, ...]:
     """Return the attitude of roll γ and pitch β at zero yaw, MuJoCo axes (world <- body), row-major.
 
     The paper's Rx(β) Ry(γ) (eq. 7 at α = 0) seen through C_PAPER_FROM_MUJOCO: Cᵀ Rx(β) Ry(γ) C.
@@ -312,7 +298,7 @@ class SensorModel:
         self._odometry_scale = 1.0 + cfg.odometry_scale * float(offsets[6])
         # the odometry frame: the true pose at reset
         self._origin = (raw.x, raw.y, raw.yaw)
-        self._attitude = _tilt(raw.roll, raw.pitch)  # levelled at rest: tilt known, heading zero
+        self._attitude = level_attitude(raw.roll, raw.pitch)  # levelled at rest: tilt known, heading zero
         self._x = self._y = 0.0
         self._wheel_counts = [self._encoder_count(a) for a in raw.wheel_angles]
         self._height: float | None = None

@@ -1,7 +1,7 @@
 """Safety on both ends of the link: wheel-rate and acceleration limits, and the rover's watchdog.
 
 Driven by an injected clock (a time in seconds passed in), so tests need no sleeps; the limits are
-the controllers' (one number, one place).
+the rover's (zoe_env.geometry: one number, one place).
 """
 
 from __future__ import annotations
@@ -10,17 +10,16 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from zoe_env.controllers import DEFAULT_ACCEL_LIMIT
-from zoe_env.geometry import ZOE
+from zoe_env.geometry import RIM_ACCEL_LIMIT, ZOE
 
 __all__ = ["DEFAULT_WATCHDOG_TIMEOUT", "RATE_SLACK", "WHEEL_ACCEL_LIMIT", "CommandLimiter", "Watchdog"]
 
 # 250 ms, like ros2_controllers' diff_drive_controller cmd_vel_timeout default halved for a
 # 20 Hz loop: five missed commands stop the rover.
 DEFAULT_WATCHDOG_TIMEOUT = 0.25
-# The controllers' rim acceleration limit (zoe_env.controllers.DEFAULT_ACCEL_LIMIT, m/s²) as a
-# limit on each wheel's rate
-WHEEL_ACCEL_LIMIT = DEFAULT_ACCEL_LIMIT / ZOE.wheel_radius  # rad/s²
+# The rover's rim acceleration limit (zoe_env.geometry.RIM_ACCEL_LIMIT, m/s², the controllers'
+# default too) as a limit on each wheel's rate
+WHEEL_ACCEL_LIMIT = RIM_ACCEL_LIMIT / ZOE.wheel_radius  # rad/s²
 # A change within this much (rad/s) of the acceleration bound passes unchanged: actions travel as
 # float32, whose rounding of a rate up to 4 rad/s is below 2.4e-7 rad/s, and a controller that
 # keeps to the bound must reach the rover exactly as it computed it.

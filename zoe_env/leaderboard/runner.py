@@ -72,9 +72,9 @@ class Task:
 
     def expected_time(self) -> float:
         """Return the simulated seconds of the task (its two episodes), to run the longest first."""
-        from zoe_env.leaderboard.suite import _resolved
+        from zoe_env.leaderboard.suite import resolved_config
 
-        cfg = _resolved(self.case.env_id, self.case.kwargs, self.track)
+        cfg = resolved_config(self.case.env_id, self.case.kwargs, self.track)
         speed = cfg["command"]["speed_range"][0] if cfg["command"]["speed_range"] else cfg["command"]["speed"]
         runs = 2.0 if self.with_reference else 1.0
         return runs * float(cfg["episode"]["length"]) / max(abs(float(speed)), 0.05)

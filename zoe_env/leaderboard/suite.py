@@ -34,6 +34,7 @@ __all__ = [
     "Suite",
     "load_suite",
     "on_tuning_seeds",
+    "resolved_config",
     "seed_purpose",
     "shipped_seeds",
     "shipped_suites",
@@ -164,7 +165,7 @@ def _listify(value: Any) -> Any:
     return value
 
 
-def _resolved(env_id: str, kwargs: dict[str, Any], track: str) -> dict[str, Any]:
+def resolved_config(env_id: str, kwargs: dict[str, Any], track: str) -> dict[str, Any]:
     """Return the fully resolved configuration a case runs on ``track`` (no MuJoCo built)."""
     import zoe_env
     from zoe_env.config import resolve
@@ -230,7 +231,7 @@ def _parse(data: dict[str, Any], screening: dict[str, Any] | None, source: str) 
                 {
                     "case": c.name,
                     "env_id": c.env_id,
-                    "config": {t: _resolved(c.env_id, c.kwargs, t) for t in tracks},
+                    "config": {t: resolved_config(c.env_id, c.kwargs, t) for t in tracks},
                     "seeds": list(c.seeds),
                     "stress": list(c.stress),
                 }
