@@ -33,34 +33,53 @@ def test_benchmark_runner_quick(tmp_path):
     assert res["ant_v5"]["raw_mj_step_per_s"] > 0 and res["algorithm1_us"] > 0
     assert {f["name"] for f in res["floors"]} and "floors:" in done.stdout
     scaling = res["vector_scaling"]
-    for key in ("raw_physics_scaling", "async_vector_env_scaling", "subproc_vec_env_scaling", "direct"):
-        assert scaling[key] > 0
+    approx = pytest.approx
+    assert scaling["raw_physics_scaling"] == approx(scaling["raw_physics_2"] / scaling["raw_physics_1"])
     # each vector env is also measured against the same round's ceiling and in-process env
     for name in ("async_vector_env", "subproc_vec_env"):
-        assert scaling[f"{name}_of_ceiling"] > 0 and scaling[f"{name}_one_worker_vs_direct"] > 0
+        ratio = scaling[f"{name}_2"] / scaling[f"{name}_1"]
+        assert scaling[f"{name}_scaling"] == approx(ratio)
+        assert scaling[f"{name}_of_ceiling"] == approx(ratio / scaling["raw_physics_scaling"])
+        assert scaling[f"{name}_one_worker_vs_direct"] == approx(scaling[f"{name}_1"] / scaling["direct"])
+    assert scaling["scaling"] == scaling[f"{scaling['best']}_scaling"]
     assert len(scaling["rounds"]["raw_physics_scaling"]) == len(scaling["rounds"]["direct"]) >= 1
     # a lock-step vector env waits for its slower worker: never less than the workers' mean
     assert scaling["clocked_1_lock_step_factor"] == 1.0 and scaling["clocked_2_lock_step_factor"] >= 1.0
     assert scaling["clocked_2_slowest_ms"] >= scaling["clocked_2_busy_ms"] > 0
+    for k in (1, 2):  # the factor is the slower worker over the mean; the rest of the wall is the round trip
+        c = {key[len(f"clocked_{k}_") :]: v for key, v in scaling.items() if key.startswith(f"clocked_{k}_")}
+        assert c["lock_step_factor"] == approx(c["slowest_ms"] / c["busy_ms"])
+        assert c["round_trip_ms"] == approx(c["wall_ms"] - c["slowest_ms"])
     assert scaling["trajectories_lock_step_factor"] >= 1.0
     assert "lock step x" in done.stdout
     spread = res["step_spread"]
-    assert spread["step_cv"] > 0 and spread["collision_cv"] > 0 and -1 <= spread["correlation"] <= 1
+    assert spread["steps"] >= 100 and spread["step_cv"] > 0 and spread["collision_cv"] > 0
     assert res["vector_scaling_info_truth_on"]["env_kwargs"] == {"info_truth": True}
     assert "rough, info_truth=True" in res["raw_and_env_per_preset"]
     assert res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
     # the controller's part of its overhead ratio is measured, and is part of it
     k3d = res["kinematic3d_in_loop"]
     assert k3d["policy_us_per_step"] > 0 and 0 < k3d["policy_share_of_ratio"] < k3d["overhead_ratio"]
+    share = 1e-6 * k3d["policy_us_per_step"] * k3d["env_step_per_s"] * k3d["overhead_ratio"]
+    assert k3d["policy_share_of_ratio"] == approx(share)
     assert "policy_us_per_step" not in res["raw_and_env_per_preset"]["rough"]
     # every ratio floor is checked with the default info and with the opt-in truth
     names = [f["name"] for f in res["floors"]]
     assert sum("info_truth=True" in n for n in names) == 3 and len(names) == 12
     grid = res["grid_speedup"]
-    assert grid["coarse_m"] == 0.125 and grid["fine_m"] == 0.10 and grid["speedup"] > 0
+    assert grid["coarse_m"] == 0.125 and grid["fine_m"] == 0.10
+    assert grid["speedup"] == approx(grid["coarse_env_step_per_s"] / grid["fine_env_step_per_s"])
     assert res["reset_settling_ms"]["ZoeRough-v1"] > 0 and res["reset_ms"]["ZoeRough-v1"] > 0
-    rough = res["raw_and_env_per_preset"]["rough"]
-    assert rough["raw_real_time_factor"] > 0 and rough["real_time_factor"] > 0
+    env = gym.make("ZoeRough-v1").unwrapped
+    for name, row in res["raw_and_env_per_preset"].items():  # each figure from the two rates it names
+        assert row["real_time_factor"] == approx(row["env_step_per_s"] * env.dt), name
+        assert row["raw_real_time_factor"] == approx(row["raw_mj_step_per_s"] * env.model.opt.timestep), name
+        assert row["overhead_ratio"] == approx(row["raw_real_time_factor"] / row["real_time_factor"]), name
+    for floor in res["floors"]:  # a floor holds exactly when its value is on the right side of it
+        below = floor["name"].endswith("(<=)")
+        assert floor["holds"] == (
+            floor["value"] <= floor["floor"] if below else floor["value"] >= floor["floor"]
+        )
 
 
 def test_one_and_two_workers_drive_the_same_trajectories():

@@ -12,7 +12,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 import zoe_env  # noqa: F401
 from zoe_env import interface, kinematics
-from zoe_env.controllers import Kinematic2D, Kinematic3D
+from zoe_env.controllers import HeadingPI, Kinematic2D, Kinematic3D, PurePursuit, Stanley
 from zoe_env.geometry import ZOE
 from zoe_env.interface import RoverState, TaskSignals
 from zoe_env.kinematics import roll_inferred_height
@@ -170,9 +170,18 @@ def test_bad_observations_and_options():
         Kinematic3D(slope_smoothing=1.0)
 
 
-@pytest.mark.parametrize("cls", [Kinematic2D, Kinematic3D])
-def test_controllers_command_finite_rates_within_limits_on_held_out_seeds(cls):
-    env = gym.make("ZoeRough-v1").unwrapped
+@pytest.mark.parametrize(
+    ("cls", "track"),
+    [
+        (Kinematic2D, "feedforward"),
+        (Kinematic3D, "feedforward"),
+        (PurePursuit, "path_following"),
+        (Stanley, "path_following"),
+        (HeadingPI, "path_following"),
+    ],
+)
+def test_controllers_command_finite_rates_within_limits_on_held_out_seeds(cls, track):
+    env = gym.make("ZoeRough-v1", track=track).unwrapped
     policy = cls.for_env(env)
     for seed in HELD_OUT_SEEDS:
         obs, _ = env.reset(seed=seed)

@@ -126,15 +126,29 @@ def test_reset_after_an_episode_equals_a_fresh_reset():
         assert a[0].tobytes() == b[0].tobytes() and a[1:4] == b[1:4]
 
 
-def test_reward_terms_sum_to_the_reward():
-    env = gym.make("ZoeRough-v1").unwrapped
+def test_each_reward_term_is_its_weight_times_its_error_and_they_sum_to_the_reward():
+    weights = {"progress": 7.0, "heading": 3.0, "cross_track": 2.0, "action_rate": 0.25, "fall": 5.0}
+    env = gym.make("ZoeRough-v1", episode={"reward": weights}).unwrapped
     env.reset(seed=0)
     rng = np.random.default_rng(1)
+    last, progress = np.zeros(4), 0.0
     for _ in range(30):
-        _, reward, _, _, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        action = rng.uniform(-1, 1, 4).astype(np.float32)
+        _, reward, terminated, _, info = env.step(action)
+        assert info["reward_progress"] == pytest.approx(7.0 * (info["progress"] - progress), abs=1e-12)
+        assert info["reward_heading"] == pytest.approx(-3.0 * abs(info["heading_error"]), abs=1e-12)
+        assert info["reward_cross_track"] == pytest.approx(-2.0 * abs(info["cross_track_error"]), abs=1e-12)
+        change = float(np.sum((action.astype(float) - last) ** 2))
+        assert info["reward_action_rate"] == pytest.approx(-0.25 * change, rel=1e-6)
+        assert info["reward_fall"] == (-5.0 if terminated else 0.0)
+        assert info["reward_action_rate"] < 0 and info["reward_heading"] < 0  # each term checked, not zero
         terms = [v for k, v in info.items() if k.startswith("reward_")]
-        assert len(terms) == 5
-        assert reward == pytest.approx(sum(terms), abs=1e-12)
+        assert len(terms) == 5 and reward == pytest.approx(sum(terms), abs=1e-12)
+        last, progress = action.astype(float), info["progress"]
+    from zoe_env.task import RewardWeights, reward_terms
+
+    fell = reward_terms(RewardWeights(fall=5.0), 0.0, 0.0, 0.0, 0.0, fell=True)
+    assert fell["reward_fall"] == -5.0 and sum(fell.values()) == -5.0  # the ending's term, once
 
 
 def test_bad_actions():

@@ -45,7 +45,19 @@ def test_rough_reports_the_distribution(doc):
     per_seed = rough["2d"]["final_heading_error_deg"]["per_seed"]
     assert len(per_seed) == 10 and len(set(per_seed)) == 10  # ten distinct terrains
     assert rough["2d"]["final_heading_error_deg"]["ci95"] > 0
-    assert set(rough["3d"]["worse_than_2d_seeds"]) <= set(range(10))
+    two, three = rough["2d"], rough["3d"]
+    assert two["seeds"] == three["seeds"] and len(two["seeds"]) == 10
+    worse = [  # recomputed from the per-seed errors: the seeds where 3-D ends farther off than 2-D
+        s
+        for s, a, b in zip(
+            two["seeds"],
+            two["final_heading_error_deg"]["per_seed"],
+            three["final_heading_error_deg"]["per_seed"],
+            strict=True,
+        )
+        if abs(b) > abs(a)
+    ]
+    assert three["worse_than_2d_seeds"] == worse and len(worse) < 10  # 3-D is not worse everywhere
 
 
 def test_json_schema(doc, tmp_path):

@@ -215,9 +215,25 @@ def test_bad_sensing_configs_name_the_field(value, match):
 
 
 def test_a_noise_scale_multiplies_every_random_error_and_nothing_else():
-    doubled = ROVER.scaled(2.0)
-    assert doubled.gyro_bias == 2 * ROVER.gyro_bias and doubled.steer_offset == 2 * ROVER.steer_offset
-    assert doubled.steer_resolution == ROVER.steer_resolution and doubled.wheel_counts == ROVER.wheel_counts
-    assert doubled.dh_robot == ROVER.dh_robot
+    from dataclasses import fields
+
+    random_errors = {
+        "attitude_noise", "gyro_noise_density", "gyro_bias", "gyro_bias_walk", "steer_offset",
+        "roll_offset", "odometry_scale", "heading_fix_noise", "position_fix_noise",
+    }  # fmt: skip
+    kept = {
+        "steer_resolution", "roll_resolution", "wheel_counts", "dh_robot", "pose",
+        "heading_fix_period", "position_fix_period",
+    }  # fmt: skip
+    names = {f.name for f in fields(SensingConfig)}
+    assert names == random_errors | kept  # a new field is classified here, one way or the other
+    every = SensingConfig(**{n: 0.3 for n in random_errors | kept - {"wheel_counts", "dh_robot", "pose"}})
+    for profile in (ROVER, every):
+        doubled = profile.scaled(2.0)
+        for name in random_errors:
+            assert getattr(doubled, name) == 2 * getattr(profile, name), name
+        for name in kept:
+            assert getattr(doubled, name) == getattr(profile, name), name
+    assert all(getattr(every, n) > 0 for n in random_errors)  # so that each doubling shows
     with pytest.raises(ValueError, match="noise scale"):
         ROVER.scaled(-1.0)
