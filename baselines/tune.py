@@ -3,8 +3,8 @@
 ``python baselines/tune.py [--per-stratum N] [--workers N]``. Every stratum of heading-v1 is
 rebuilt on seeds of the tuning range (``SEED_RANGES["tuning"]``: never an evaluation seed), each
 candidate gain drives every episode and its reference run, and the episodes are scored by the
-suite's rule on the path-following track. The table it prints is recorded in each tracker's
-file, with the gain it chose: the highest score.
+suite's rule on the path-following track. The table it prints is recorded in
+``baselines/README.md``, and each tracker's file keeps the gain it chose: the highest score.
 """
 
 from __future__ import annotations

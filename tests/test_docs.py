@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -149,3 +151,85 @@ def test_the_trust_models_power_table_is_the_simulations():
     assert shown == markdown(table), (
         "run: python benchmarks/audit_power.py simulate --audits 1000 --fresh 1 2 3"
     )
+
+
+ROOT = DOCS.parent
+# a path into one of the repository's folders, as code and documents name them
+_PATH = re.compile(
+    r"(?<![\w/.-])((?:\.\./)*(?:docs|agents|benchmarks|baselines|assets|tests|zoe_env)/[\w./-]*\w)"
+)
+_LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
+_SKIPPED = {".venv", "runs", ".git", "build", "dist", "node_modules"}
+# records of their day: they name files since removed or renamed (their links must still resolve)
+_HISTORY = ("CHANGELOG.md", "docs/history/", "docs/experiments/")
+
+
+def _sources() -> list[Path]:
+    out = []
+    for path in sorted(ROOT.rglob("*")):
+        parts = path.relative_to(ROOT).parts
+        if path.suffix in {".py", ".md", ".toml", ".yml"} and not any(
+            p in _SKIPPED or p.startswith(".") or p.endswith(".egg-info") for p in parts
+        ):
+            out.append(path)
+    return out
+
+
+def _wheel_paths() -> dict[str, str]:
+    """Return the wheel's folders as the repository holds them (pyproject's force-include, reversed)."""
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    included = data["tool"]["hatch"]["build"]["targets"]["wheel"]["force-include"]
+    return {inside: source for source, inside in included.items()}
+
+
+def _resolves(ref: str, where: Path, wheel: dict[str, str]) -> bool:
+    if ref.startswith("../"):
+        return (where.parent / ref).exists()
+    for inside, source in wheel.items():
+        if ref == inside or ref.startswith(inside + "/"):
+            ref = source + ref[len(inside) :]
+    return (ROOT / ref).exists()
+
+
+def test_every_path_and_link_in_code_and_docs_is_in_the_repository():
+    wheel = _wheel_paths()
+    missing = []
+    sources = _sources()
+    for path in sources:
+        name = str(path.relative_to(ROOT))
+        text = path.read_text(encoding="utf-8")
+        if not name.startswith(_HISTORY):
+            for m in _PATH.finditer(text):
+                if not _resolves(m.group(1), path, wheel):
+                    missing.append(f"{name}: {m.group(1)}")
+        if path.suffix == ".md":
+            for m in _LINK.finditer(text):
+                ref = m.group(1)
+                if not re.match(r"^[a-z]+:", ref) and not (path.parent / ref).exists():
+                    missing.append(f"{name}: link {ref}")
+    assert len(sources) > 100 and any(s.name == "controller.md" for s in sources)
+    assert missing == []
+
+
+def test_the_reference_checker_names_a_missing_path_and_a_broken_link(tmp_path):
+    page = tmp_path / "page.md"
+    nowhere = "docs" + "/nowhere.md"  # spelt apart so that this file names no missing path itself
+    page.write_text(f"see `{nowhere}` and [the spec](controller.md) and [x](gone.md)")
+    found = [m.group(1) for m in _PATH.finditer(page.read_text())]
+    assert found == [nowhere] and not _resolves(found[0], page, _wheel_paths())
+    assert _resolves("docs/controller.md", page, {}) and _resolves(
+        "zoe_env/baselines/kinematic_3d.py", page, _wheel_paths()
+    )
+    links = [m.group(1) for m in _LINK.finditer(page.read_text())]
+    assert links == ["controller.md", "gone.md"]
+
+
+def test_the_baselines_readme_names_every_shipped_entry_and_the_current_flags():
+    from zoe_env.leaderboard.entries import ALL
+
+    page = (ROOT / "baselines" / "README.md").read_text(encoding="utf-8")
+    files = {p.stem for p in (ROOT / "baselines").glob("*.py")} - {"tune"}
+    assert files == set(ALL)  # every file is an entry, every entry a file
+    for name in files:
+        assert f"`{name}.py`" in page, name
+    assert "--scenario" not in page and "--stratum" in page

@@ -15,7 +15,7 @@ def test_arc_radius_within_2_percent_and_low_slip(radius):
     result = drive_flat(radius)
     assert abs(result.radius_error_pct) < 2.0
     # eq. (12) with the centre speed in the wheel's plane; medians over the steady phase,
-    # since slip near instantaneous transients is noisy (PROTOTYPE-FINDINGS)
+    # since slip near instantaneous transients is noisy (docs/prototype-findings.md)
     assert np.all(np.abs(result.slip_median_pct) < 3.0)
     assert result.slip_p95_pct < 5.0
 

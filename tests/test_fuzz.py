@@ -1,4 +1,4 @@
-"""TESTPLAN 5: 1000 random-action episodes over 50 seeds and the extreme terrain presets."""
+"""Fuzzing: 1000 random-action episodes over 50 seeds and the extreme terrain presets."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ instances; every function of :mod:`zoe_env.kinematics` takes one.
 
 Sources used below:
 
-* [T1]   Seegmiller & Wettergreen, IROS 2011, Table I (``shared/seed``).
+* [T1]   Seegmiller & Wettergreen, IROS 2011, Table I.
 * [P]    the same paper's text (controller experiments).
 * [URDF] ``PlanetaryRobotics/cmu_zoe2`` ``zoe2_description/urdf/zoe1`` (low
          confidence: the commit says it copies Zoë2's joint definitions).
@@ -31,7 +31,7 @@ RIM_ACCEL_LIMIT = 0.5
 class RoverGeometry:
     """Dimensions (m), gains and limits of a passively steered two-axle rover.
 
-    Frames follow ``shared/spec/CONTROLLER.md`` §1: x right, y forward, z up.
+    Frames follow ``docs/controller.md`` §1: x right, y forward, z up.
     """
 
     axle_width: float = 1.64  # B, m: distance between left and right wheels [T1]

@@ -18,7 +18,7 @@ is the true one. The truth itself (pose, slip, contacts, each estimate's error) 
 Two tracks (:data:`TRACKS`): ``feedforward`` carries no yaw, yaw rate, heading error or
 cross-track error (the paper's question: how well a controller's kinematics predict the motion);
 ``path_following`` carries every field. Angles are in the paper's frame
-(``shared/spec/CONTROLLER.md`` §1): γ roll (right side down), β pitch (nose up), α yaw (CCW).
+(``docs/controller.md`` §1): γ roll (right side down), β pitch (nose up), α yaw (CCW).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Seegmiller & Wettergreen, *Control of a passively steered rover using 3-D
 kinematics*, IROS 2011; the equations and every judgement call (A1-A21) are
-restated in ``shared/spec/CONTROLLER.md``.
+restated in ``docs/controller.md``.
 
 Conventions (fixed public API):
 

@@ -168,7 +168,7 @@ def sensing_config(value: SensingConfig | Mapping[str, Any] | str | None) -> Sen
 class RawReading:
     """The exact values the rover's sensors sense at one instant: the simulator's truth.
 
-    Angles in the paper's frame (``shared/spec/CONTROLLER.md`` §1), SI units. ``x``, ``y`` and
+    Angles in the paper's frame (``docs/controller.md`` §1), SI units. ``x``, ``y`` and
     ``yaw`` are in the map's frame (the physics' own); ``rotation_step`` is the chassis' rotation
     over the last control step in its own axes (MuJoCo's body axes: x forward, y left, z up),
     ``R_prev^T R_now`` row-major: what a strapdown gyro integrates.
