@@ -49,7 +49,7 @@ def ramp(resolution: float = 0.1, control_rate: float = 20.0, edit: Any = None) 
         start = time.perf_counter()
         summary = run_episode(env, policy, seed=0)
         elapsed += time.perf_counter() - start
-        sim_time += summary.sim_time_s
+        sim_time += summary.time_s
         out[name] = summary.final_heading_error_deg
     out["cut_pct"] = 100.0 * (1.0 - abs(out["3d"]) / abs(out["2d"]))
     out["real_time_factor"] = sim_time / elapsed

@@ -293,6 +293,7 @@ def load_suite(name_or_path: str = DEFAULT_SUITE) -> Suite:
 TUNING_BASES = {
     "agents_validation": 100_000,
     "agents": 110_000,
+    "contact": 120_000,  # benchmarks/contact_model.py: cheaper wheel-terrain contact, checked
     "baselines": 150_000,
     "sensing": 160_000,
     "audit": 170_000,

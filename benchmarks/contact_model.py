@@ -1,0 +1,254 @@
+"""Cheaper wheel-terrain contact at unchanged physics? Each alternative against the fidelity checks.
+
+``python benchmarks/contact_model.py [--seeds N] [--workers N] [--json PATH]``. Each variant of
+the model (the wheels' geometry, MuJoCo's convex-collision settings, and the reference run's ground:
+the 0.5 m heightfield the shipped plane replaced)
+drives what ``benchmarks/terrain_grid.py`` drives at the shipped grid: the 2-D and 3-D
+controllers (``ideal`` sensing) over the paper's ramp under either side, and over the paper's
+rough terrain on tuning seeds (``TUNING_BASES["contact"]``), each rough episode with its
+reference run (the terrain removed). It is checked against the shipped model with
+``terrain_grid``'s rules:
+
+* ramp: every final heading error within ±0.05°, the 3-D cut within 5 points;
+* rough: the shipped model's mean |final heading error| inside the variant's 95 % paired
+  bootstrap CI, for each controller;
+* reference runs: every final heading within ±0.05° of the shipped model's (the score is taken
+  against them).
+
+Its cost is the wall time of all its episodes over their simulated time, one worker a core, run
+in the same pool as the shipped model's so that the ratio compares like with like. A variant
+that holds every check is a candidate for the next suite version; none changes the shipped
+model. The figures are in ``benchmarks/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from terrain_grid import (  # type: ignore[import-not-found]
+    CUT_TOLERANCE_POINTS,
+    RAMP_TOLERANCE_DEG,
+    _paired_ci,
+)
+
+from zoe_env import sim as _sim
+
+_ON_A_PLANE = _sim._on_a_plane  # the shipped reference ground, put back after a heightfield variant
+WHEELS = ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")
+WHEEL_RADIUS = 0.325  # m, Table I of the paper (zoe_env.geometry.ZOE.wheel_radius)
+WHEEL_HALF_WIDTH = 0.1  # m, the model's cylinder (assets/zoe/README.md)
+# name -> (the options and wheel geometry of every run, the reference run's ground: the shipped
+# plane, or the 0.5 m heightfield it replaced)
+VARIANTS: dict[str, tuple[dict[str, Any], str]] = {
+    "shipped": ({}, "plane"),
+    "heightfield_reference": ({}, "heightfield"),
+    "ccd_tolerance_1e-4": ({"ccd_tolerance": 1e-4}, "plane"),
+    "ccd_tolerance_1e-5": ({"ccd_tolerance": 1e-5}, "plane"),
+    "ccd_iterations_10": ({"ccd_iterations": 10}, "plane"),
+    "libccd": ({"nativeccd": False}, "plane"),
+    "sphere_wheels": ({"wheel": "sphere"}, "plane"),
+    "ellipsoid_wheels": ({"wheel": "ellipsoid"}, "plane"),
+}
+
+
+def _edit(options: dict[str, Any]) -> Callable[[Any], None]:
+    """Return the MjSpec edit of a variant's options."""
+    import mujoco
+
+    def edit(spec: Any) -> None:
+        for key, value in options.items():
+            if key == "wheel":
+                for name in WHEELS:
+                    geom = spec.geom(name)
+                    if value == "sphere":
+                        geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
+                        geom.size = [WHEEL_RADIUS, 0, 0]
+                    elif value == "ellipsoid":  # the cylinder's axis is the geom's z
+                        geom.type = mujoco.mjtGeom.mjGEOM_ELLIPSOID
+                        geom.size = [WHEEL_RADIUS, WHEEL_RADIUS, WHEEL_HALF_WIDTH]
+            elif key == "nativeccd":
+                if not value:
+                    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_NATIVECCD
+            else:
+                setattr(spec.option, key, value)
+
+    return edit
+
+
+def _episode(
+    task: tuple[str, str, str, int, bool],
+) -> tuple[str, str, str, int, bool, float, bool, float, float]:
+    """Return the task, its final heading error (deg), completion, simulated and wall seconds."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from zoe_env import sim as sim_module
+    from zoe_env import terrain
+    from zoe_env.controllers import Kinematic2D, Kinematic3D
+    from zoe_env.env import ZoeEnv
+    from zoe_env.rollout import run_episode
+
+    variant, kind, controller, seed, reference = task
+    options, ground = VARIANTS[variant]
+    if ground == "heightfield":  # the reference ground before the plane, in this worker alone
+        sim_module._on_a_plane = lambda edit: edit  # type: ignore[assignment,return-value]
+    if kind == "rough":
+        env = ZoeEnv("rough", sensing="ideal", model_edit=_edit(options))
+    else:
+        ramp = terrain.RampConfig(side=kind.removeprefix("ramp_"))  # type: ignore[arg-type]
+        env = ZoeEnv("ramp", terrain=ramp, sensing="ideal", model_edit=_edit(options))
+    policy = (Kinematic2D if controller == "2d" else Kinematic3D)(dt=env.dt)
+    start = time.perf_counter()
+    summary = run_episode(env, policy, seed, reference=reference)
+    wall = time.perf_counter() - start
+    env.close()
+    sim_module._on_a_plane = _ON_A_PLANE
+    return (
+        variant, kind, controller, seed, reference,
+        summary.final_heading_error_deg, summary.completed, summary.time_s, wall,
+    )  # fmt: skip
+
+
+def measure(
+    n_seeds: int = 12, workers: int | None = None, variants: list[str] | None = None
+) -> dict[str, Any]:
+    """Run every variant's episodes and return their figures, costs and checks against the shipped model."""
+    from zoe_env.leaderboard.suite import TUNING_BASES
+
+    names = ["shipped", *[v for v in (variants or list(VARIANTS)) if v != "shipped"]]
+    seeds = list(range(TUNING_BASES["contact"], TUNING_BASES["contact"] + n_seeds))
+    tasks = []
+    for v in names:
+        tasks += [(v, side, c, 0, False) for side in ("ramp_left", "ramp_right") for c in ("2d", "3d")]
+        tasks += [(v, "rough", c, s, ref) for c in ("2d", "3d") for s in seeds for ref in (False, True)]
+    order = np.random.default_rng(0).permutation(len(tasks))  # variants interleaved: same machine load
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        results = list(pool.map(_episode, [tasks[i] for i in order]))
+    final = {r[:5]: r[5] for r in results}
+    out: dict[str, Any] = {"seeds": seeds, "variants": {}}
+    for v in names:
+        mine = [r for r in results if r[0] == v]
+        entry: dict[str, Any] = {
+            "options": VARIANTS[v][0],
+            "reference_ground": VARIANTS[v][1],
+            "incomplete": [list(r[:5]) for r in mine if not r[6]],
+            "wall_per_sim_s": sum(r[8] for r in mine) / sum(r[7] for r in mine),
+            "ramp": {},
+            "rough": {},
+            "reference": {},
+        }
+        for side in ("ramp_left", "ramp_right"):
+            e2, e3 = final[(v, side, "2d", 0, False)], final[(v, side, "3d", 0, False)]
+            entry["ramp"][side] = {"2d": e2, "3d": e3, "cut_pct": 100.0 * (1.0 - abs(e3) / abs(e2))}
+        for c in ("2d", "3d"):
+            errors = np.abs([final[(v, "rough", c, s, False)] for s in seeds])
+            entry["rough"][c] = {"mean_abs_deg": float(errors.mean()), "per_seed": errors.tolist()}
+            entry["reference"][c] = [final[(v, "rough", c, s, True)] for s in seeds]
+        out["variants"][v] = entry
+    return judge(out)
+
+
+def judge(out: dict[str, Any]) -> dict[str, Any]:
+    """Add each variant's cost ratio and its checks against the shipped model to ``out`` (in place)."""
+    base = out["variants"]["shipped"]
+    failed = {tuple(i[1:]) for i in base["incomplete"]}
+    for v in out["variants"]:
+        entry = out["variants"][v]
+        entry["cost_ratio"] = entry["wall_per_sim_s"] / base["wall_per_sim_s"]
+        if v == "shipped":
+            continue
+        checks: dict[str, Any] = {}
+        worst = max(
+            abs(entry["ramp"][s][c] - base["ramp"][s][c])
+            for s in ("ramp_left", "ramp_right")
+            for c in ("2d", "3d")
+        )
+        cut = max(
+            abs(entry["ramp"][s]["cut_pct"] - base["ramp"][s]["cut_pct"]) for s in ("ramp_left", "ramp_right")
+        )
+        checks["ramp_final_within_0.05_deg"] = {"worst_deg": worst, "holds": worst <= RAMP_TOLERANCE_DEG}
+        checks["ramp_cut_within_5_points"] = {"worst_points": cut, "holds": cut <= CUT_TOLERANCE_POINTS}
+        for c in ("2d", "3d"):
+            low, high = _paired_ci(
+                np.asarray(entry["rough"][c]["per_seed"]), np.asarray(base["rough"][c]["per_seed"])
+            )
+            checks[f"rough_{c}_paired_ci_holds_shipped"] = {
+                "ci95_of_difference": [low, high],
+                "holds": low <= 0.0 <= high,
+            }
+        ref = max(
+            abs(a - b)
+            for c in ("2d", "3d")
+            for a, b in zip(entry["reference"][c], base["reference"][c], strict=True)
+        )
+        checks["reference_final_within_0.05_deg"] = {"worst_deg": ref, "holds": ref <= RAMP_TOLERANCE_DEG}
+        mine = {tuple(i[1:]) for i in entry["incomplete"]}
+        checks["completes_what_the_shipped_model_completes"] = {
+            "incomplete": sorted(mine),
+            "shipped_incomplete": sorted(failed),
+            "holds": mine <= failed,
+        }
+        entry["checks"] = checks
+        entry["holds"] = all(x["holds"] for x in checks.values())
+    return out
+
+
+def format_table(out: dict[str, Any]) -> str:
+    """Return the study as one Markdown table."""
+    lines = [
+        f"{len(out['seeds'])} rough tuning seeds from {out['seeds'][0]}, each with its reference run; "
+        "the paper's ramp under either side",
+        "",
+        "| variant | cost vs shipped | ramp worst Δ (deg) | 3-D cut worst Δ (points) "
+        "| rough 2-D mean, CI of Δ | rough 3-D mean, CI of Δ | reference worst Δ (deg) | holds |",
+        "|---|---:|---:|---:|---|---|---:|---|",
+    ]
+    for name, e in out["variants"].items():
+        if name == "shipped":
+            lines.append(
+                f"| shipped | 1.00 | - | - | {e['rough']['2d']['mean_abs_deg']:.3f} | "
+                f"{e['rough']['3d']['mean_abs_deg']:.3f} | - | - |"
+            )
+            continue
+        c = e["checks"]
+        ci2 = c["rough_2d_paired_ci_holds_shipped"]["ci95_of_difference"]
+        ci3 = c["rough_3d_paired_ci_holds_shipped"]["ci95_of_difference"]
+        lines.append(
+            f"| {name} | {e['cost_ratio']:.2f} | {c['ramp_final_within_0.05_deg']['worst_deg']:.3f} | "
+            f"{c['ramp_cut_within_5_points']['worst_points']:.1f} | "
+            f"{e['rough']['2d']['mean_abs_deg']:.3f} [{ci2[0]:+.3f}, {ci2[1]:+.3f}] | "
+            f"{e['rough']['3d']['mean_abs_deg']:.3f} [{ci3[0]:+.3f}, {ci3[1]:+.3f}] | "
+            f"{c['reference_final_within_0.05_deg']['worst_deg']:.3f} | {'yes' if e['holds'] else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the study, print its table and write its JSON."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=12, help="rough tuning seeds (default 12)")
+    p.add_argument("--workers", type=int)
+    p.add_argument("--variant", action="append", choices=list(VARIANTS), help="only these (and the shipped)")
+    p.add_argument("--json", default=str(Path(__file__).with_suffix(".json")))
+    p.add_argument("--judge", metavar="JSON", help="check a study's JSON again instead of running it")
+    args = p.parse_args(argv)
+    if args.judge:
+        out = judge(json.loads(Path(args.judge).read_text(encoding="utf-8")))
+    else:
+        out = measure(args.seeds, args.workers, args.variant)
+    Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+    print(format_table(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
