@@ -1,19 +1,19 @@
 """Cheaper wheel-terrain contact at unchanged physics? Each alternative against the fidelity checks.
 
 ``python benchmarks/contact_model.py [--seeds N] [--workers N] [--json PATH]``. Each variant of
-the model (the wheels' geometry, MuJoCo's convex-collision settings, and the reference run's ground:
-the 0.5 m heightfield the shipped plane replaced)
-drives what ``benchmarks/terrain_grid.py`` drives at the shipped grid: the 2-D and 3-D
-controllers (``ideal`` sensing) over the paper's ramp under either side, and over the paper's
-rough terrain on tuning seeds (``TUNING_BASES["contact"]``), each rough episode with its
-reference run (the terrain removed). It is checked against the shipped model with
-``terrain_grid``'s rules:
+the model (the wheels' geometry, MuJoCo's convex-collision settings, a plane for the reference
+run's flat heightfield) drives what ``benchmarks/terrain_grid.py`` drives at the shipped grid:
+the 2-D and 3-D controllers (``ideal`` sensing) over the paper's ramp under either side, and over
+the paper's rough terrain on tuning seeds (``TUNING_BASES["contact"]``), each rough episode with
+its reference run (the terrain removed), and the same reference runs under ``rover`` sensing
+(the leaderboard's: its calibration errors make the rover turn, and a turn is where two grounds
+differ). It is checked against the shipped model with ``terrain_grid``'s rules:
 
 * ramp: every final heading error within ±0.05°, the 3-D cut within 5 points;
 * rough: the shipped model's mean |final heading error| inside the variant's 95 % paired
   bootstrap CI, for each controller;
-* reference runs: every final heading within ±0.05° of the shipped model's (the score is taken
-  against them).
+* reference runs, under either sensing: every final heading within ±0.05° of the shipped
+  model's (the score is taken against them).
 
 Its cost is the wall time of all its episodes over their simulated time, one worker a core, run
 in the same pool as the shipped model's so that the ratio compares like with like. A variant
@@ -42,28 +42,25 @@ from terrain_grid import (  # type: ignore[import-not-found]
     _paired_ci,
 )
 
-from zoe_env import sim as _sim
-
-_ON_A_PLANE = _sim._on_a_plane  # the shipped reference ground, put back after a heightfield variant
 WHEELS = ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")
 WHEEL_RADIUS = 0.325  # m, Table I of the paper (zoe_env.geometry.ZOE.wheel_radius)
 WHEEL_HALF_WIDTH = 0.1  # m, the model's cylinder (assets/zoe/README.md)
 # name -> (the options and wheel geometry of every run, the reference run's ground: the shipped
-# plane, or the 0.5 m heightfield it replaced)
+# flat heightfield of 0.5 m cells, or a MuJoCo plane)
 VARIANTS: dict[str, tuple[dict[str, Any], str]] = {
-    "shipped": ({}, "plane"),
-    "heightfield_reference": ({}, "heightfield"),
-    "ccd_tolerance_1e-4": ({"ccd_tolerance": 1e-4}, "plane"),
-    "ccd_tolerance_1e-5": ({"ccd_tolerance": 1e-5}, "plane"),
-    "ccd_iterations_10": ({"ccd_iterations": 10}, "plane"),
-    "libccd": ({"nativeccd": False}, "plane"),
-    "sphere_wheels": ({"wheel": "sphere"}, "plane"),
-    "ellipsoid_wheels": ({"wheel": "ellipsoid"}, "plane"),
+    "shipped": ({}, "heightfield"),
+    "plane_reference": ({}, "plane"),
+    "ccd_tolerance_1e-4": ({"ccd_tolerance": 1e-4}, "heightfield"),
+    "ccd_tolerance_1e-5": ({"ccd_tolerance": 1e-5}, "heightfield"),
+    "ccd_iterations_10": ({"ccd_iterations": 10}, "heightfield"),
+    "libccd": ({"nativeccd": False}, "heightfield"),
+    "sphere_wheels": ({"wheel": "sphere"}, "heightfield"),
+    "ellipsoid_wheels": ({"wheel": "ellipsoid"}, "heightfield"),
 }
 
 
-def _edit(options: dict[str, Any]) -> Callable[[Any], None]:
-    """Return the MjSpec edit of a variant's options."""
+def _edit(options: dict[str, Any], plane: bool = False) -> Callable[[Any], None]:
+    """Return the MjSpec edit of a variant's options (``plane``: the ground a plane, at height 0)."""
     import mujoco
 
     def edit(spec: Any) -> None:
@@ -82,6 +79,11 @@ def _edit(options: dict[str, Any]) -> Callable[[Any], None]:
                     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_NATIVECCD
             else:
                 setattr(spec.option, key, value)
+        if plane:  # ZoeSim puts a plane ground at the flat map's height
+            geom = spec.geom("terrain")
+            geom.type = mujoco.mjtGeom.mjGEOM_PLANE
+            geom.size = [0.0, 0.0, 1.0]
+            geom.hfieldname = ""
 
     return edit
 
@@ -99,19 +101,23 @@ def _episode(
 
     variant, kind, controller, seed, reference = task
     options, ground = VARIANTS[variant]
-    if ground == "heightfield":  # the reference ground before the plane, in this worker alone
-        sim_module._on_a_plane = lambda edit: edit  # type: ignore[assignment,return-value]
-    if kind == "rough":
-        env = ZoeEnv("rough", sensing="ideal", model_edit=_edit(options))
+    if kind.startswith("rough"):
+        sensing = "rover" if kind == "rough_rover" else "ideal"
+        env = ZoeEnv("rough", sensing=sensing, model_edit=_edit(options))
     else:
         ramp = terrain.RampConfig(side=kind.removeprefix("ramp_"))  # type: ignore[arg-type]
         env = ZoeEnv("ramp", terrain=ramp, sensing="ideal", model_edit=_edit(options))
+    if reference and ground == "plane":
+        backend = env.backend
+        assert isinstance(backend, sim_module.SimBackend)
+        # the edit the backend builds its reference model with, at its first reference run: a
+        # study's variant, not an option of the env
+        backend._model_edit = _edit(options, plane=True)
     policy = (Kinematic2D if controller == "2d" else Kinematic3D)(dt=env.dt)
     start = time.perf_counter()
     summary = run_episode(env, policy, seed, reference=reference)
     wall = time.perf_counter() - start
     env.close()
-    sim_module._on_a_plane = _ON_A_PLANE
     return (
         variant, kind, controller, seed, reference,
         summary.final_heading_error_deg, summary.completed, summary.time_s, wall,
@@ -130,6 +136,7 @@ def measure(
     for v in names:
         tasks += [(v, side, c, 0, False) for side in ("ramp_left", "ramp_right") for c in ("2d", "3d")]
         tasks += [(v, "rough", c, s, ref) for c in ("2d", "3d") for s in seeds for ref in (False, True)]
+        tasks += [(v, "rough_rover", c, s, True) for c in ("2d", "3d") for s in seeds]
     order = np.random.default_rng(0).permutation(len(tasks))  # variants interleaved: same machine load
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         results = list(pool.map(_episode, [tasks[i] for i in order]))
@@ -153,6 +160,7 @@ def measure(
             errors = np.abs([final[(v, "rough", c, s, False)] for s in seeds])
             entry["rough"][c] = {"mean_abs_deg": float(errors.mean()), "per_seed": errors.tolist()}
             entry["reference"][c] = [final[(v, "rough", c, s, True)] for s in seeds]
+            entry["reference"][f"{c}_rover"] = [final[(v, "rough_rover", c, s, True)] for s in seeds]
         out["variants"][v] = entry
     return judge(out)
 
@@ -185,12 +193,16 @@ def judge(out: dict[str, Any]) -> dict[str, Any]:
                 "ci95_of_difference": [low, high],
                 "holds": low <= 0.0 <= high,
             }
-        ref = max(
-            abs(a - b)
-            for c in ("2d", "3d")
-            for a, b in zip(entry["reference"][c], base["reference"][c], strict=True)
-        )
-        checks["reference_final_within_0.05_deg"] = {"worst_deg": ref, "holds": ref <= RAMP_TOLERANCE_DEG}
+        for sensing, keys in (("ideal", ("2d", "3d")), ("rover", ("2d_rover", "3d_rover"))):
+            ref = max(
+                abs(a - b)
+                for c in keys
+                for a, b in zip(entry["reference"][c], base["reference"][c], strict=True)
+            )
+            checks[f"reference_{sensing}_final_within_0.05_deg"] = {
+                "worst_deg": ref,
+                "holds": ref <= RAMP_TOLERANCE_DEG,
+            }
         mine = {tuple(i[1:]) for i in entry["incomplete"]}
         checks["completes_what_the_shipped_model_completes"] = {
             "incomplete": sorted(mine),
@@ -209,7 +221,8 @@ def format_table(out: dict[str, Any]) -> str:
         "the paper's ramp under either side",
         "",
         "| variant | cost vs shipped | ramp worst Δ (deg) | 3-D cut worst Δ (points) "
-        "| rough 2-D mean, CI of Δ | rough 3-D mean, CI of Δ | reference worst Δ (deg) | holds |",
+        "| rough 2-D mean, CI of Δ | rough 3-D mean, CI of Δ | reference worst Δ, ideal / rover (deg) "
+        "| holds |",
         "|---|---:|---:|---:|---|---|---:|---|",
     ]
     for name, e in out["variants"].items():
@@ -227,7 +240,9 @@ def format_table(out: dict[str, Any]) -> str:
             f"{c['ramp_cut_within_5_points']['worst_points']:.1f} | "
             f"{e['rough']['2d']['mean_abs_deg']:.3f} [{ci2[0]:+.3f}, {ci2[1]:+.3f}] | "
             f"{e['rough']['3d']['mean_abs_deg']:.3f} [{ci3[0]:+.3f}, {ci3[1]:+.3f}] | "
-            f"{c['reference_final_within_0.05_deg']['worst_deg']:.3f} | {'yes' if e['holds'] else 'no'} |"
+            f"{c['reference_ideal_final_within_0.05_deg']['worst_deg']:.3f} / "
+            f"{c['reference_rover_final_within_0.05_deg']['worst_deg']:.3f} | "
+            f"{'yes' if e['holds'] else 'no'} |"
         )
     return "\n".join(lines)
 

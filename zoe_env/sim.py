@@ -105,7 +105,8 @@ class ZoeSim:
         ]
         hfield.userdata = np.zeros(nrow * ncol).tolist()
         ground = spec.geom(assets.TERRAIN_GEOM)
-        # a heightfield's base lies at the map's lowest height; a plane is the flat map's ground, at 0
+        # a heightfield's base lies at the map's lowest height; a plane (a model_edit may make the
+        # ground one) is flat ground at height 0
         ground.pos = [0.0, 0.0, 0.0 if ground.type == mujoco.mjtGeom.mjGEOM_PLANE else terrain.min_height]
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
@@ -458,25 +459,10 @@ class ZoeSim:
 
 
 # The ground of every reference run: flat, 40 m x 40 m (a 20 m path, or an R = 10 m quarter turn,
-# from the start on its pad). The physics meets it as a MuJoCo plane at the map's height, not as a
-# heightfield of 0.5 m cells: measured here (benchmarks/contact_model.py), the reference runs end
-# within 0.005 deg of the heightfield's at less than half its cost; the map keeps its extent for
-# the task's left-the-map ending and its zero heights for the truth's terrain under the wheels.
+# from the start on its pad), in 0.5 m cells. Flat ground needs no finer grid: measured here, the
+# 3-D controller's 20 m reference run under rover sensing ends within 0.013 deg (of its 5.7 deg
+# calibration drift) of the same run on the rough preset's 12.5 cm grid made flat, at 2.7x the speed.
 REFERENCE_GROUND = FlatConfig(length=40.0, width=40.0, resolution=0.5, pad_length=4.0, start_offset=2.0)
-
-
-def _on_a_plane(edit: Callable[[mujoco.MjSpec], None] | None) -> Callable[[mujoco.MjSpec], None]:
-    """Return ``edit`` then the terrain geom made a plane (the reference model's ground)."""
-
-    def both(spec: mujoco.MjSpec) -> None:
-        if edit is not None:
-            edit(spec)
-        geom = spec.geom(assets.TERRAIN_GEOM)
-        geom.type = mujoco.mjtGeom.mjGEOM_PLANE
-        geom.size = [0.0, 0.0, 1.0]  # infinite; the last value is only the renderer's grid spacing
-        geom.hfieldname = ""
-
-    return both
 
 
 class SimBackend:
@@ -523,7 +509,7 @@ class SimBackend:
         if reference:
             if self._reference_sim is None:
                 self._reference_sim = ZoeSim(
-                    REFERENCE_GROUND, self._control_rate, model_edit=_on_a_plane(self._model_edit)
+                    REFERENCE_GROUND, self._control_rate, model_edit=self._model_edit
                 )
                 self._reference_sim.set_terrain(terrain.generate(REFERENCE_GROUND, streams.terrain))
             self.sim = self._reference_sim
