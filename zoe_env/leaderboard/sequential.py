@@ -107,7 +107,7 @@ def boundaries(
     total = np.cumsum(steps, axis=1)[:, n - 1]
     squares = np.cumsum(steps**2, axis=1)[:, n - 1]
     mean = total / n
-    sd = np.sqrt((squares - n * mean**2) / (n - 1))
+    sd = np.sqrt(np.maximum(squares - n * mean**2, 0.0) / (n - 1))  # rounding never below 0
     t = np.abs(mean) / (sd / np.sqrt(n))
     z = stats.norm.isf(stats.t.sf(t, n - 1))  # each look's t as the normal deviate of equal tail
     profile = (n / max_rounds) ** (shape - 0.5)
