@@ -7,7 +7,9 @@ run() {
   local out=$1; shift
   if [ -f "$out/train.json" ]; then echo "$out: done"; return; fi
   local resume=()
-  if compgen -G "$out/checkpoints/*_steps.json" >/dev/null; then resume=(--resume); fi
+  if python -c "import sys; sys.path.insert(0, 'agents'); from pathlib import Path; from train_residual import latest_checkpoint; sys.exit(latest_checkpoint(Path('$out/checkpoints')) is None)"; then
+    resume=(--resume)
+  fi
   zoe train --seed 1 --out "$out" --vec-env dummy --threads 1 --no-progress-bar "${resume[@]}" "$@"
 }
 run runs/v2b_ff_gamma_s1 --set gamma=0.999

@@ -20,14 +20,18 @@ its replay buffer and its normalisation statistics to ``DIR/checkpoints``, then 
 them (a checkpoint without its marker was cut off mid-write and is never read); the last two are
 kept. ``--resume`` continues a run stopped at any moment from its last complete checkpoint, to
 ``--timesteps`` (the same, or more to extend it); the learning curve keeps its points up to that
-checkpoint. A resumed run is not bitwise the uninterrupted one: the episode under way restarts,
-and the training seeds are drawn afresh from the run's seed and the checkpoint's step.
+checkpoint. A resume repeats the run's command: a change of anything but ``--timesteps``,
+``--threads``, ``--vec-env`` and the progress bar (its marker records the rest, the conf file's
+text included) is refused, as are fewer steps than the checkpoint's and a run already finished.
+A resumed run is not bitwise the uninterrupted one: the episode under way restarts, and the
+training episodes and noise are drawn afresh from the run's seed and the checkpoint's step.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -135,21 +139,61 @@ def _checkpoint_files(folder: Path, steps: int) -> dict[str, Path]:
     }
 
 
-def latest_checkpoint(folder: Path) -> dict[str, Any] | None:
-    """Return the marker of the last complete checkpoint in ``folder`` (its files under "files"), or None."""
-    best: dict[str, Any] | None = None
+def _markers(folder: Path) -> list[dict[str, Any]]:
+    """Return the markers in ``folder`` whose every listed file is there, by step (paths under "files")."""
+    found = []
     for marker in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.json"):
         try:
             record = json.loads(marker.read_text(encoding="utf-8"))
             steps = int(record["num_timesteps"])
-        except (ValueError, KeyError, TypeError):
+            listed = list(record["files"])
+        except (ValueError, KeyError, TypeError, OSError):
             continue  # not one of ours
         files = _checkpoint_files(folder, steps)
-        if files["marker"] != marker or not files["model"].is_file():
+        if files["marker"] != marker or not all(k in files and files[k].is_file() for k in listed):
             continue
-        if best is None or steps > best["num_timesteps"]:
-            best = {**record, "files": files}
-    return best
+        found.append({**record, "files": files})
+    return sorted(found, key=lambda r: int(r["num_timesteps"]))
+
+
+def latest_checkpoint(folder: Path) -> dict[str, Any] | None:
+    """Return the marker of the last complete checkpoint in ``folder`` (its files under "files"), or None."""
+    markers = _markers(folder) if folder.is_dir() else []
+    return markers[-1] if markers else None
+
+
+def _run_identity(
+    args: argparse.Namespace,
+    hyper: dict[str, Any],
+    wrapper: dict[str, Any],
+    env_kwargs: dict[str, Any],
+    n_envs: int,
+    normalize: Any,
+) -> dict[str, Any]:
+    """Return what a resumed run must share with the run it continues (all but --timesteps and the
+    machine's --threads, --vec-env and progress bar), JSON-comparable."""
+    identity: dict[str, Any] = json.loads(
+        json.dumps(
+            {
+                "env": args.env,
+                "algo": args.algo,
+                "seed": args.seed,
+                "conf": conf_path(args.conf).read_text(encoding="utf-8"),
+                "overrides": list(args.set),
+                "hyperparameters": {k: v for k, v in hyper.items() if k != "policy_kwargs"},
+                "residual": wrapper,
+                "env_kwargs": env_kwargs,
+                "n_envs": n_envs,
+                "normalize": bool(normalize),
+                "eval_freq": args.eval_freq,
+                "eval_episodes": args.eval_episodes,
+                "checkpoint_freq": args.checkpoint_freq,
+            },
+            sort_keys=True,
+            default=str,
+        )
+    )
+    return identity
 
 
 def train(args: argparse.Namespace) -> Path:
@@ -210,10 +254,28 @@ def train(args: argparse.Namespace) -> Path:
             f"zoe train: {out} holds a run checkpointed at step {resumed['num_timesteps']}: "
             "--resume continues it; another --out starts a new one"
         )
-    if resumed is not None and resumed.get("seed") != args.seed:
-        raise SystemExit(
-            f"zoe train: --resume: the run in {out} has seed {resumed.get('seed')}, not {args.seed}"
-        )
+    identity = _run_identity(args, hyper, wrapper, env_kwargs, n_envs, normalize)
+    if resumed is not None:
+        before = resumed.get("run", {})
+        changed = sorted(k for k in set(before) | set(identity) if before.get(k) != identity.get(k))
+        if changed:
+            was = {k: before.get(k) for k in changed if k != "conf"}
+            raise SystemExit(
+                f"zoe train: --resume: the run in {out} differs in {', '.join(changed)} "
+                f"(it was {was}{'; its --conf file changed' if 'conf' in changed else ''}): "
+                "a resumed run continues the same run; another --out starts a new one"
+            )
+        if n_timesteps < int(resumed["num_timesteps"]):
+            raise SystemExit(
+                f"zoe train: --resume: --timesteps {n_timesteps} is below the checkpoint's step "
+                f"{resumed['num_timesteps']}"
+            )
+        if (out / "train.json").is_file():
+            done = json.loads((out / "train.json").read_text(encoding="utf-8"))
+            if int(done.get("timesteps", 0)) >= n_timesteps:
+                raise SystemExit(
+                    f"zoe train: --resume: the run in {out} already finished its {n_timesteps} steps"
+                )
     out.mkdir(parents=True, exist_ok=True)
     # the validation env first, in this process: a bad residual config raises here, not in a worker
     eval_env = DummyVecEnv([lambda: Monitor(make_env(args.env, env_kwargs, wrapper, False))])
@@ -223,14 +285,9 @@ def train(args: argparse.Namespace) -> Path:
     subproc = args.vec_env == "subproc" and n_envs > 1
     train_env: Any = SubprocVecEnv(factories, start_method="fork") if subproc else DummyVecEnv(factories)
     done_before = 0 if resumed is None else int(resumed["num_timesteps"])
-    # a resumed run draws new training episodes, not the first ones again
-    train_env.seed(
-        args.seed
-        if resumed is None
-        else int(np.random.SeedSequence([args.seed, done_before]).generate_state(1)[0])
-    )
+    train_env.seed(args.seed)
     if normalize:
-        if resumed is not None and resumed["files"]["vecnormalize"].is_file():
+        if resumed is not None:
             train_env = VecNormalize.load(str(resumed["files"]["vecnormalize"]), train_env)
         else:
             train_env = VecNormalize(train_env, norm_obs=True, norm_reward=False)
@@ -261,14 +318,17 @@ def train(args: argparse.Namespace) -> Path:
     else:
         files = resumed["files"]
         model = algo.load(str(files["model"]), env=train_env, device="cpu")
-        if hasattr(model, "load_replay_buffer") and files["replay_buffer"].is_file():
+        # a resumed run draws new training episodes and noise, not the run's first ones again (the
+        # load reseeded everything with the run's seed)
+        model.set_random_seed(int(np.random.SeedSequence([args.seed, done_before]).generate_state(1)[0]))
+        if hasattr(model, "load_replay_buffer"):
             model.load_replay_buffer(str(files["replay_buffer"]))
         seconds_before = float(resumed["seconds"])
         _keep_curve_until(evaluations, out / "evaluations.npz", done_before)
     if args.checkpoint_freq:
         callbacks.append(
             _checkpoint_callback(
-                args.checkpoint_freq, n_envs, checkpoints, args.seed, normalize, seconds_before
+                args.checkpoint_freq, n_envs, checkpoints, identity, normalize, seconds_before
             )
         )
     start = time.monotonic()
@@ -309,10 +369,10 @@ def train(args: argparse.Namespace) -> Path:
 
 
 def _checkpoint_callback(
-    every: int, n_envs: int, folder: Path, seed: int, normalize: bool, seconds: float
+    every: int, n_envs: int, folder: Path, identity: dict[str, Any], normalize: bool, seconds: float
 ) -> Any:
-    """Return SB3's CheckpointCallback writing a marker after its files (see the module's doc);
-    ``seconds``: the training time before this process, added to the markers' clock."""
+    """Return SB3's CheckpointCallback writing a marker after its files (see the module's doc): it
+    lists them and the run's ``identity``; ``seconds``: the training time before this process."""
     from stable_baselines3.common.callbacks import CheckpointCallback
 
     started = time.monotonic()
@@ -324,10 +384,16 @@ def _checkpoint_callback(
             super()._on_step()  # the model, its replay buffer, its VecNormalize
             steps = self.num_timesteps
             files = _checkpoint_files(folder, steps)
+            listed = ["model", "replay_buffer", *(["vecnormalize"] if normalize else [])]
+            for name in listed:  # on disk before the marker says they are
+                with open(files[name], "rb") as fh:
+                    os.fsync(fh.fileno())
             record = {
                 "num_timesteps": steps,
-                "seed": seed,
+                "seed": identity["seed"],
                 "seconds": round(seconds + time.monotonic() - started, 1),
+                "files": listed,
+                "run": identity,
             }
             temporary = files["marker"].with_name(files["marker"].name + ".tmp")
             temporary.write_text(json.dumps(record) + "\n", encoding="utf-8")
@@ -345,10 +411,15 @@ def _checkpoint_callback(
 
 
 def _prune(folder: Path) -> None:
-    """Remove all but the last KEPT_CHECKPOINTS complete checkpoints."""
-    marked = sorted(int(p.name.split("_")[-2]) for p in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.json"))
-    for steps in marked[:-KEPT_CHECKPOINTS]:
-        for path in _checkpoint_files(folder, steps).values():
+    """Remove all but the last KEPT_CHECKPOINTS complete checkpoints, and every file of a checkpoint
+    below the oldest kept one (a cut-off one's included)."""
+    markers = _markers(folder)
+    if len(markers) <= KEPT_CHECKPOINTS:
+        return
+    oldest_kept = int(markers[-KEPT_CHECKPOINTS]["num_timesteps"])
+    for path in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.*"):
+        step = path.name.split("_steps.")[0].rsplit("_", 1)[-1]
+        if step.isdigit() and int(step) < oldest_kept:
             path.unlink(missing_ok=True)
 
 
@@ -360,9 +431,11 @@ def _keep_curve_until(evaluations: Any, path: Path, steps: int) -> None:
         return
     with np.load(path) as curve:
         keep = curve["timesteps"] <= steps
-        evaluations.evaluations_timesteps = [int(t) for t in curve["timesteps"][keep]]
-        evaluations.evaluations_results = [list(r) for r in curve["results"][keep]]
-        evaluations.evaluations_length = [list(n) for n in curve["ep_lengths"][keep]]
+        kept = {key: curve[key][keep] for key in ("timesteps", "results", "ep_lengths")}
+    np.savez(path, **kept)  # the file too: a run cut off again before its next evaluation shows no lost point
+    evaluations.evaluations_timesteps = [int(t) for t in kept["timesteps"]]
+    evaluations.evaluations_results = [list(r) for r in kept["results"]]
+    evaluations.evaluations_length = [list(n) for n in kept["ep_lengths"]]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

@@ -8,7 +8,7 @@ of :mod:`zoe_env.leaderboard.sequential` on rounds drawn from them: each round o
 every stratum, drawn with replacement from that stratum's 16 differences after the pair's own
 mean is taken out (so the true difference is 0) and a difference ``delta`` put back. Per track
 and true difference it prints, for each boundary shape and for the fixed design (one t test at
-the same alpha after every round), the share of comparisons decided and their mean rounds, and
+the same alpha after the last round), the share of comparisons decided and their mean rounds, and
 the largest share decided the wrong way. A round costs the entry its run and reference run of
 one episode a stratum; the other entry's rows come from the store.
 """

@@ -280,6 +280,13 @@ def test_zoe_train_refuses_a_seed_outside_its_range(tmp_path):
         assert done.returncode != 0 and "--seed must be in [0, 2147483647]" in done.stderr
 
 
+def _obs_count(path: Path) -> float:
+    import pickle
+
+    with open(path, "rb") as fh:  # a run's own VecNormalize file
+        return float(pickle.load(fh).obs_rms.count)
+
+
 def test_a_training_run_killed_at_any_moment_resumes_from_its_last_complete_checkpoint(tmp_path):
     import os
     import signal
@@ -314,12 +321,19 @@ def test_a_training_run_killed_at_any_moment_resumes_from_its_last_complete_chec
     last = latest_checkpoint(folder / "checkpoints")
     assert last is not None and 200 <= last["num_timesteps"] < 600
     at = last["num_timesteps"]
+    counted = _obs_count(last["files"]["vecnormalize"])  # before the resume prunes it
     again = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode != 0 and f"checkpointed at step {at}: --resume continues it" in again.stderr
-    other = subprocess.run(
-        [*args[:-1], "6", "--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600
-    )
-    assert other.returncode != 0 and "has seed 5, not 6" in other.stderr
+    for changed, named in (
+        ([*args[:-1], "6"], "differs in seed"),
+        ([*args, "--set", "gamma=0.9"], "overrides"),
+    ):
+        other = subprocess.run([*changed, "--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert other.returncode != 0 and named in other.stderr, other.stderr[-2000:]
+    fewer = [*args, "--resume"]
+    fewer[fewer.index("600")] = "100"
+    short = subprocess.run(fewer, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert short.returncode != 0 and "below the checkpoint's step" in short.stderr
     saved = SAC.load(str(last["files"]["model"]), device="cpu")
     weights = {k: v.clone() for k, v in saved.policy.actor.state_dict().items()}
     assert saved.num_timesteps == at and getattr(saved, "zoe_started_at_base", False)  # not zeroed again
@@ -344,7 +358,11 @@ def test_a_training_run_killed_at_any_moment_resumes_from_its_last_complete_chec
     assert final.replay_buffer.size() * final.n_envs == 600 - 2 * final.n_envs
     with np.load(folder / "evaluations.npz") as curve:
         steps = list(curve["timesteps"])
-    assert steps == sorted(set(steps)) and steps[0] == 100 and steps[-1] == 600  # one curve, no gap
+    assert steps == list(range(100, 601, 100))  # one curve: no point lost, none twice
+    # the normalisation went on from the checkpoint's statistics (fresh ones would count 600 - at)
+    assert counted >= at and _obs_count(folder / "vecnormalize.pkl") >= 600
+    finished = subprocess.run([*args, "--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert finished.returncode != 0 and "already finished" in finished.stderr
     assert len(list((folder / "checkpoints").glob("*_steps.json"))) == 2  # the last two kept
 
 

@@ -31,8 +31,13 @@ def test_rounds_hold_one_episode_of_every_stratum_its_cases_in_turn():
         assert [ep.stratum for ep in batch] == strata
     used = [ep for batch in dealt for ep in batch]
     assert len(set(used)) == len(used) and set(used) <= set(suite.episodes())
-    ramp_cases = [c.name for c in suite.strata["ramp"].cases]
-    assert [batch[0].case for batch in dealt[: len(ramp_cases)]] == ramp_cases  # cases in turn
+    for k, (name, stratum) in enumerate(suite.strata.items()):  # every prefix: the cases' shares
+        sizes = {c.name: len(c.seeds) for c in stratum.cases}
+        total = sum(sizes.values())
+        for r in range(1, len(dealt) + 1):
+            seen = [batch[k].case for batch in dealt[:r]]
+            for case, size in sizes.items():
+                assert abs(seen.count(case) - r * size / total) <= 1.0, (name, case, r)
 
 
 @pytest.mark.parametrize("max_rounds", [3, 5, 10, 20])
@@ -70,7 +75,7 @@ def test_on_the_suites_own_differences_the_looks_cost_at_most_a_point_of_error()
             fixed = simulate(draw, max_rounds, TRIALS, seed=8, fixed=True)
             looked, once = looks["better"] + looks["worse"], fixed["better"] + fixed["worse"]
             assert looked <= once + 0.01 + SLACK, pair
-            assert looked <= 0.08, pair  # the t test's own excess on skewed differences, stated in docs
+            assert looked <= 0.075, pair  # the t test's own excess on skewed pairs: 7.1 %, in the docs
             checked += 1
     assert checked >= 5
 

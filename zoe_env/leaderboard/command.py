@@ -231,7 +231,7 @@ def against_main(args: argparse.Namespace) -> int:
     from zoe_env.leaderboard.entries import entry_spec
     from zoe_env.leaderboard.report import entry_track
     from zoe_env.leaderboard.runner import Limits, evaluate, plan, progress_bar
-    from zoe_env.leaderboard.sequential import BOUNDARY_SHAPE, SEQUENTIAL_ALPHA, decide, rounds
+    from zoe_env.leaderboard.sequential import BOUNDARY_SHAPE, SEQUENTIAL_ALPHA, boundaries, decide, rounds
     from zoe_env.leaderboard.store import Store
     from zoe_env.leaderboard.submission import parse_submission
     from zoe_env.leaderboard.suite import load_suite
@@ -316,12 +316,21 @@ def against_main(args: argparse.Namespace) -> int:
         }
     print(
         f"Sequential paired t test over rounds of one episode a stratum (O'Brien-Fleming-type boundary, "
-        f"shape {BOUNDARY_SHAPE:g}), alpha {SEQUENTIAL_ALPHA} two-sided per track, the interval a repeated "
-        f"confidence interval; {ran} tasks run now, every other episode taken from {store.path}."
+        f"shape {BOUNDARY_SHAPE:g}), alpha {SEQUENTIAL_ALPHA} two-sided per track for normal rounds "
+        "(4.8-7.1 % measured on the suite's pairs), the interval a repeated confidence interval; a "
+        f"difference stopped early is biased away from 0. {ran} tasks run now, every other episode taken "
+        f"from {store.path}."
     )
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"suite": suite.version, "alpha": SEQUENTIAL_ALPHA, "tracks": out}, fh, indent=1)
+            header = {
+                "suite": suite.version,
+                "alpha": SEQUENTIAL_ALPHA,
+                "boundary_shape": BOUNDARY_SHAPE,
+                "boundaries": list(boundaries(len(dealt))),
+                "code_hashes": {sub.name: sub.code_hash, other.name: other.code_hash},
+            }
+            json.dump({**header, "tracks": out}, fh, indent=1)
             fh.write("\n")
     return 0
 

@@ -9,7 +9,9 @@ allows, placed by simulating the looks' t statistics on normal rounds: the chanc
 difference that is not there is ``alpha`` for normal rounds however many looks are taken, and
 the interval printed at any look is a repeated confidence interval (Jennison & Turnbull), valid
 at whichever look the comparison stops. On the suite's own differences (bounded, skewed, not
-normal) the rate is measured: ``benchmarks/sequential_decision.py``, and ``tests/``. The episodes
+normal) the rate is measured, not guaranteed: 4.8-7.1 % over heading-v1's pairs, the excess one
+way on skewed pairs, as the fixed design's t test has it (``benchmarks/sequential_decision.py``).
+The difference printed at an early stop is biased away from 0, as any stopped estimate is. The episodes
 that do not fill a round (a stratum with more episodes than the smallest) are not used.
 
 Nothing here runs an episode: :func:`decide` takes the rounds' differences, and
@@ -65,19 +67,19 @@ class Decision:
 
 def rounds(episodes: Sequence[Any]) -> list[list[Any]]:
     """Deal ``episodes`` (each with ``stratum`` and ``case``, in the suite's order) into rounds of
-    one episode per stratum, each stratum's cases taken in turn; the rounds the smallest stratum fills."""
+    one episode per stratum, each stratum's cases in proportion to their episodes; as many rounds
+    as the smallest stratum fills (the others' last episodes are not used)."""
     by_stratum: dict[str, dict[str, list[Any]]] = defaultdict(lambda: defaultdict(list))
     for ep in episodes:
         by_stratum[ep.stratum][ep.case].append(ep)
     dealt: dict[str, list[Any]] = {}
     for stratum, cases in by_stratum.items():
-        queues = [list(eps) for eps in cases.values()]
-        order = []
-        while any(queues):
-            for queue in queues:
-                if queue:
-                    order.append(queue.pop(0))
-        dealt[stratum] = order
+        # each case's j-th episode at (j + 1/2) / its count: every prefix holds the cases in the
+        # shares the stratum's mean gives them (to within one episode)
+        keyed = [
+            ((j + 0.5) / len(eps), k, ep) for k, eps in enumerate(cases.values()) for j, ep in enumerate(eps)
+        ]
+        dealt[stratum] = [ep for _, _, ep in sorted(keyed, key=lambda t: (t[0], t[1]))]
     if not dealt:
         return []
     count = min(len(order) for order in dealt.values())
@@ -153,7 +155,7 @@ def simulate(
     """Run the sequential test on ``trials`` comparisons whose rounds' differences ``draw(rng, (trials,
     max_rounds))`` gives; return the shares decided each way and the mean rounds run (what
     :func:`decide` would conclude look by look, vectorised). ``fixed``: the fixed design instead,
-    one paired t test at ``alpha`` after every round, to compare with."""
+    one paired t test at ``alpha`` after the last round, to compare with."""
     values = np.asarray(draw(np.random.default_rng(seed), (trials, max_rounds)), dtype=float)
     if values.shape != (trials, max_rounds):
         raise ValueError(f"draw gave shape {values.shape}, not {(trials, max_rounds)}")
