@@ -169,3 +169,40 @@ def test_zoe_leaderboard_against_refuses_what_it_cannot_decide(tmp_path, args, m
     done = _zoe(*args, db=tmp_path / "store.db")
     assert done.returncode != 0 and message in done.stderr
     assert not (tmp_path / "store.db").exists()  # refused before a store is opened or an episode run
+
+
+def test_against_stops_each_track_at_its_own_decision_and_runs_only_the_open_ones(tmp_path, monkeypatch):
+    import argparse
+
+    from zoe_env.leaderboard import command, report, runner
+
+    planned: list[list[str]] = []
+    rng = np.random.default_rng(4)
+
+    def fake_plan(subs, suite, store, episodes, tracks=None, **_):
+        planned.append(list(tracks or []))
+        return []
+
+    def fake_entry_track(suite, track, sub, rows, episodes=None):
+        n = len(episodes)
+        if track == "feedforward":  # the entry 30 points below, give or take: decided early
+            base = 0.3 if sub.name == "kinematic_2d" else 0.6
+            return {"scores": base + 0.05 * rng.standard_normal(n)}
+        return {"scores": 0.5 + 0.05 * rng.standard_normal(n)}  # no difference: never decided
+
+    monkeypatch.setattr(runner, "plan", fake_plan)
+    monkeypatch.setattr(runner, "evaluate", lambda tasks, *a, **k: 0)
+    monkeypatch.setattr(report, "entry_track", fake_entry_track)
+    out = tmp_path / "decision.json"
+    args = argparse.Namespace(
+        entry=["kinematic_2d"], against="kinematic_3d", suite="heading-v1", db=str(tmp_path / "s.db"),
+        workers=1, ray=None, json=str(out), step_timeout=2.0, episode_timeout=900.0,
+        markdown=None, readme=None, plots=None, html=None, all=False, quick=False,
+    )  # fmt: skip
+    assert command.against_main(args) == 0
+    tracks = json.loads(out.read_text())["tracks"]
+    ff, pf = tracks["feedforward"], tracks["path_following"]
+    assert ff["verdict"] == "worse" and FIRST_LOOK <= ff["rounds_run"] < ff["max_rounds"] == 10
+    assert pf["verdict"] == "undecided" and pf["rounds_run"] == 10
+    assert planned[: ff["rounds_run"]] == [["feedforward", "path_following"]] * ff["rounds_run"]
+    assert planned[ff["rounds_run"] :] == [["path_following"]] * (10 - ff["rounds_run"])
