@@ -246,7 +246,7 @@ def train(args: argparse.Namespace) -> Path:
             )
     out = Path(args.out)
     checkpoints = out / "checkpoints"
-    resumed = latest_checkpoint(checkpoints) if checkpoints.is_dir() else None
+    resumed = latest_checkpoint(checkpoints)
     if args.resume and resumed is None:
         raise SystemExit(f"zoe train: --resume: no complete checkpoint in {checkpoints}")
     if not args.resume and resumed is not None:

@@ -36,11 +36,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from terrain_grid import (  # type: ignore[import-not-found]
-    CUT_TOLERANCE_POINTS,
-    RAMP_TOLERANCE_DEG,
-    _paired_ci,
-)
+from terrain_grid import RAMP_TOLERANCE_DEG, paper_checks  # type: ignore[import-not-found]
 
 WHEELS = ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")
 WHEEL_RADIUS = 0.325  # m, Table I of the paper (zoe_env.geometry.ZOE.wheel_radius)
@@ -174,25 +170,7 @@ def judge(out: dict[str, Any]) -> dict[str, Any]:
         entry["cost_ratio"] = entry["wall_per_sim_s"] / base["wall_per_sim_s"]
         if v == "shipped":
             continue
-        checks: dict[str, Any] = {}
-        worst = max(
-            abs(entry["ramp"][s][c] - base["ramp"][s][c])
-            for s in ("ramp_left", "ramp_right")
-            for c in ("2d", "3d")
-        )
-        cut = max(
-            abs(entry["ramp"][s]["cut_pct"] - base["ramp"][s]["cut_pct"]) for s in ("ramp_left", "ramp_right")
-        )
-        checks["ramp_final_within_0.05_deg"] = {"worst_deg": worst, "holds": worst <= RAMP_TOLERANCE_DEG}
-        checks["ramp_cut_within_5_points"] = {"worst_points": cut, "holds": cut <= CUT_TOLERANCE_POINTS}
-        for c in ("2d", "3d"):
-            low, high = _paired_ci(
-                np.asarray(entry["rough"][c]["per_seed"]), np.asarray(base["rough"][c]["per_seed"])
-            )
-            checks[f"rough_{c}_paired_ci_holds_shipped"] = {
-                "ci95_of_difference": [low, high],
-                "holds": low <= 0.0 <= high,
-            }
+        checks: dict[str, Any] = paper_checks(entry, base, "shipped")
         for sensing, keys in (("ideal", ("2d", "3d")), ("rover", ("2d_rover", "3d_rover"))):
             ref = max(
                 abs(a - b)

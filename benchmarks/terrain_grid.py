@@ -83,6 +83,27 @@ def _paired_ci(coarse: np.ndarray, base: np.ndarray) -> tuple[float, float]:
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def paper_checks(entry: dict[str, Any], ref: dict[str, Any], ref_name: str) -> dict[str, Any]:
+    """Return the checks of the paper's results of ``entry`` against ``ref`` (both with "ramp" and
+    "rough" as :func:`measure` records them): the ramp's final errors and 3-D cut, and each
+    controller's rough mean inside the paired CI (named ``rough_{c}_paired_ci_holds_{ref_name}``)."""
+    checks: dict[str, Any] = {}
+    sides = ("ramp_left", "ramp_right")
+    worst = max(abs(entry["ramp"][s][c] - ref["ramp"][s][c]) for s in sides for c in ("2d", "3d"))
+    cut = max(abs(entry["ramp"][s]["cut_pct"] - ref["ramp"][s]["cut_pct"]) for s in sides)
+    checks["ramp_final_within_0.05_deg"] = {"worst_deg": worst, "holds": worst <= RAMP_TOLERANCE_DEG}
+    checks["ramp_cut_within_5_points"] = {"worst_points": cut, "holds": cut <= CUT_TOLERANCE_POINTS}
+    for c in ("2d", "3d"):
+        low, high = _paired_ci(
+            np.asarray(entry["rough"][c]["per_seed"]), np.asarray(ref["rough"][c]["per_seed"])
+        )
+        checks[f"rough_{c}_paired_ci_holds_{ref_name}"] = {
+            "ci95_of_difference": [low, high],
+            "holds": low <= 0.0 <= high,
+        }
+    return checks
+
+
 def measure(n_seeds: int = 20, workers: int | None = None) -> dict[str, Any]:
     """Run every episode of the study and return its figures and verdicts."""
     seeds = list(range(TUNING_SEEDS, TUNING_SEEDS + n_seeds))
@@ -110,24 +131,7 @@ def measure(n_seeds: int = 20, workers: int | None = None) -> dict[str, Any]:
     for g in GRIDS[1:]:
         entry = out["grids"][str(g)]
         checks = entry["checks"]
-        worst = max(
-            abs(entry["ramp"][side][c] - ref["ramp"][side][c])
-            for side in ("ramp_left", "ramp_right")
-            for c in ("2d", "3d")
-        )
-        cut = max(
-            abs(entry["ramp"][s]["cut_pct"] - ref["ramp"][s]["cut_pct"]) for s in ("ramp_left", "ramp_right")
-        )
-        checks["ramp_final_within_0.05_deg"] = {"worst_deg": worst, "holds": worst <= RAMP_TOLERANCE_DEG}
-        checks["ramp_cut_within_5_points"] = {"worst_points": cut, "holds": cut <= CUT_TOLERANCE_POINTS}
-        for c in ("2d", "3d"):
-            low, high = _paired_ci(
-                np.asarray(entry["rough"][c]["per_seed"]), np.asarray(ref["rough"][c]["per_seed"])
-            )
-            checks[f"rough_{c}_paired_ci_holds_10cm"] = {
-                "ci95_of_difference": [low, high],
-                "holds": low <= 0.0 <= high,
-            }
+        checks.update(paper_checks(entry, ref, "10cm"))
         for name in ("rms_height_m", "correlation_length_m"):
             rel = entry["surface"][name] / ref["surface"][name] - 1.0
             checks[f"surface_{name}_within_2_pct"] = {"relative": rel, "holds": abs(rel) <= SURFACE_TOLERANCE}

@@ -253,7 +253,7 @@ def against_main(args: argparse.Namespace) -> int:
         raise SystemExit(f"zoe: {sub.name} and {other.name} share no track of {suite.name}")
     dealt = rounds(suite.episodes())
     try:
-        decide([0.0], len(dealt))  # a suite too small to decide anything is refused before it runs
+        boundaries(len(dealt))  # a suite too small to decide anything is refused before it runs
     except ValueError as err:
         raise SystemExit(f"zoe: suite {suite.name}: {err}") from None
     print(_header(suite), flush=True)
