@@ -166,19 +166,31 @@ def _drive(address: str, key=None, seed: int = 0, **kwargs) -> tuple[float, dict
         if terminated or truncated:
             break
     env.close()
-    return math.degrees(info["heading_error"]), info
+    return math.degrees(info["heading_error"]), dict(info, resent=env.link.gate.resent)
 
 
 def test_two_successive_authenticated_host_sessions_against_one_running_emulator():
     emu = RoverEmulator(env_id="ZoeFlat-v1", key=KEY)
     _serve(emu)
     try:
+        sent: list[bytes] = []
+        resent = 0
         for _ in range(2):
-            _, info = _drive(_address(emu), key=KEY, command={"speed": 0.5}, episode={"length": 1.0})
+            _, info = _drive(
+                _address(emu), key=KEY, command={"speed": 0.5}, episode={"length": 1.0}, send_hook=sent.append
+            )
             assert info["progress"] >= 1.0 and info["failure"] is None
             assert info["link"]["accepted"] == info["link"]["received"]
-        # the only refusals: each close's STOP, sent three times, acts once
-        assert emu.episodes == 2 and emu.gate.rejected() == emu.gate.counts["duplicate"] == 4
+            resent += info["resent"]
+        deadline = time.monotonic() + 10.0  # the emulator's thread reads the last datagrams later
+        while emu.gate.counts["received"] < len(sent) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert emu.gate.counts["received"] == len(sent)
+        # the only refusals are the host's own copies: every stop (the episode's end, then close)
+        # sends its STOP three times and it acts once; a command retransmitted under load (its
+        # answer later than the retry interval) is a refused copy too, and the host counts it
+        assert resent >= 8
+        assert emu.episodes == 2 and emu.gate.rejected() == emu.gate.counts["duplicate"] == resent
     finally:
         emu.shutdown()
 

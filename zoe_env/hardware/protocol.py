@@ -477,6 +477,7 @@ class LinkEnd:
         self.sending = Direction.HOST_TO_ROVER if role == "host" else Direction.ROVER_TO_HOST
         self.receiving = Direction.ROVER_TO_HOST if role == "host" else Direction.HOST_TO_ROVER
         self.counts: Counter[str] = Counter()
+        self.resent = 0  # datagrams sent again by reseal(), every session
         self.last_refusal: str | None = None
         self.reply: bytes | None = None  # the rover's answer to the last datagram, to its sender
         self._handshake_key = (
@@ -590,6 +591,7 @@ class LinkEnd:
         if self.session is None or self._sealed is None:
             raise RuntimeError("nothing sealed in this session to send again")
         msg_type, body = self._sealed
+        self.resent += 1
         return encode(
             msg_type, self.sending, self.session.id, self._counter, stamp, body, self.session.send_key
         )
