@@ -30,6 +30,7 @@ training episodes and noise are drawn afresh from the run's seed and the checkpo
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import time
@@ -78,8 +79,6 @@ def residual_kwargs(hyper: dict[str, Any]) -> dict[str, Any]:
 
 def _callbacks(names: Any) -> list[Any]:
     """Return the hyperparameter file's ``callback`` entries (dotted class names, as the zoo reads them)."""
-    import importlib
-
     out = []
     for name in [names] if isinstance(names, str) else list(names or []):
         if not isinstance(name, str) or "." not in name:
@@ -234,6 +233,17 @@ def train(args: argparse.Namespace) -> Path:
     for key in ("policy_kwargs",):
         if isinstance(hyper.get(key), str):
             hyper[key] = eval(hyper[key])  # the zoo writes dicts as strings; the file is the project's
+    policy = hyper.get("policy", "MlpPolicy")
+    if isinstance(policy, str) and "." in policy:  # a class by its dotted path, as the callbacks are
+        module, _, name = policy.rpartition(".")
+        hyper["policy"] = getattr(importlib.import_module(module), name)
+    asymmetric = getattr(hyper.get("policy"), "__name__", "") == "AsymmetricSACPolicy"
+    if bool(wrapper.get("critic_truth", False)) != asymmetric:
+        raise SystemExit(
+            "zoe train: residual critic_truth and policy zoe_env.sb3_policies.AsymmetricSACPolicy go "
+            f"together (got critic_truth {wrapper.get('critic_truth', False)}, policy {policy}): "
+            "any other policy would let the actor see the truth, or find none"
+        )
     if algo is not PPO:  # an off-policy warm-up: SB3's default learning_starts when the file has none
         import inspect
 

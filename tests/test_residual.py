@@ -428,7 +428,7 @@ def test_rl_baselines3_zoo_trains_the_residual_from_the_same_file(tmp_path):
     assert list(tmp_path.rglob("ZoeRough-v1.zip")), sorted(str(p) for p in tmp_path.rglob("*"))
 
 
-@pytest.mark.parametrize("conf", ["sac", "sac_path_following"])
+@pytest.mark.parametrize("conf", ["sac", "sac_path_following", "sac_asymmetric"])
 def test_an_untrained_agent_is_its_base_bit_for_bit_on_every_stratum_kind(tmp_path, conf):
     """``zoe train --timesteps 0`` saves the agent as training starts it: on a ramp, a step, a side
     slope and randomised rough ground (tuning seeds, the reference runs too) its every action, and

@@ -6,6 +6,10 @@
   wrapper an agent trains in) and :class:`ResidualPolicy` (a trained agent on the leaderboard or
   over the hardware link) both drive through it, so they act alike by construction.
 * :class:`TrainingSeeds`: unseeded resets draw their episode seeds from one range (training).
+* With ``critic_truth`` the training env's observation is a Dict: ``"observation"``, what the
+  actor sees (the track's observation, the base's action, their history), and ``"truth"``, the
+  simulator's privileged values of :data:`TRUTH_FIELDS` for the critic only
+  (``zoe_env.sb3_policies.AsymmetricSACPolicy``); a trained agent is given zeros there.
 
 An agent's folder holds ``residual.toml`` (the config), ``model.zip`` (SB3) and, when it
 normalised observations, ``vecnormalize.pkl``; ``residual:NAME`` names a shipped agent (a folder
@@ -16,6 +20,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections import deque
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, SupportsFloat
@@ -30,6 +35,7 @@ __all__ = [
     "BASES",
     "CONFIG_FILE",
     "MODES",
+    "TRUTH_FIELDS",
     "TURN_PATTERN",
     "Residual",
     "ResidualAction",
@@ -59,6 +65,24 @@ MODES = ("add", "turn")
 REWARDS = ("env", "score")
 TURN_PATTERN = (1.0, -1.0, -1.0, 1.0)  # FL FR RL RR of a "turn" correction
 ALGOS = ("SAC", "TD3", "PPO")
+# the keys of an observation with critic_truth: what the actor sees, what only the critic sees
+ACTOR_KEY, TRUTH_KEY = "observation", "truth"
+# the critic's privileged inputs (ResidualAction with critic_truth), from the simulator's truth
+TRUTH_FIELDS = (
+    "heading_deviation",  # rad: the true heading error minus the reference run's at equal progress
+    "heading_error",  # rad: the true heading error against the commanded path
+    "cross_track_error",  # m, true
+    "path_left",  # share of the episode's length still to drive, 1 at the start, 0 at the end
+    "score_so_far",  # the score the episode would get if it ended now (ScoreShaping's Phi)
+    "dh_robot",  # m: the true rise of the robot origin over the last control step
+    "dh_robot_error",  # m: the rover's estimate minus the truth; the lines below, the same
+    "yaw_error",  # rad
+    "roll_error",  # rad
+    "pitch_error",  # rad
+    "axle_roll_error",  # rad
+    "steer_error_front",  # rad
+    "steer_error_rear",  # rad
+)
 _TURN = np.array(TURN_PATTERN, dtype=np.float32)
 
 
@@ -82,6 +106,11 @@ class ResidualConfig:
     gate_release: float | None = None
     append_base_action: bool = True  # the agent sees the base action beside the observation
     reward: str = "env"  # one of REWARDS
+    # the agent also sees what it saw history_every, 2 x history_every, ... history_frames x
+    # history_every control steps ago (copies of the first at an episode's start)
+    history_frames: int = 0
+    history_every: int = 5
+    critic_truth: bool = False  # a Dict observation with the critic's TRUTH_FIELDS (reward "score")
 
     def __post_init__(self) -> None:
         if self.base not in BASES:
@@ -104,9 +133,20 @@ class ResidualConfig:
         release = self.gate if self.gate_release is None else self.gate_release
         if not (isinstance(release, int | float) and 0.0 <= release <= self.gate):
             raise ValueError(f"residual gate_release must be in [0, gate = {self.gate}], got {release!r}")
-        if not isinstance(self.append_base_action, bool):
+        for name in ("append_base_action", "critic_truth"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"residual {name} must be true or false, got {getattr(self, name)!r}")
+        for name, low in (("history_frames", 0), ("history_every", 1)):
+            value = getattr(self, name)
+            if isinstance(value, float) and value.is_integer():
+                object.__setattr__(self, name, int(value))  # a TOML or YAML number written 5.0
+                value = int(value)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= 200:
+                raise ValueError(f"residual {name} must be an integer in [{low}, 200], got {value!r}")
+        if self.critic_truth and self.reward != "score":
             raise ValueError(
-                f"residual append_base_action must be true or false, got {self.append_base_action!r}"
+                "residual critic_truth needs reward='score': its heading deviation is taken against "
+                "the score reward's reference run"
             )
 
     @classmethod
@@ -138,6 +178,8 @@ class ResidualConfig:
                 text = "true" if value else "false"
             elif isinstance(value, str):
                 text = f'"{value}"'
+            elif isinstance(value, int):
+                text = str(value)
             else:
                 text = repr(float(value))
             lines.append(f"{key} = {text}")
@@ -231,14 +273,31 @@ class Residual:
         )
         self.base_action = np.zeros(4, dtype=np.float32)
         self.last_wheels = np.zeros(4)
+        self._past: deque[NDArray[np.float64]] = deque(maxlen=config.history_frames * config.history_every)
 
-    def observation_space(self, inner: gym.spaces.Box) -> gym.spaces.Box:
-        """Return the agent's observation space for the env's ``inner`` one."""
-        if not self.config.append_base_action:
-            return inner
-        low = np.concatenate([inner.low, -np.ones(4)])
-        high = np.concatenate([inner.high, np.ones(4)])
-        return gym.spaces.Box(low, high, dtype=np.float64)
+    def actor_space(self, inner: gym.spaces.Box) -> gym.spaces.Box:
+        """Return what the agent's actor sees, for the env's ``inner`` observation space."""
+        low, high = inner.low, inner.high
+        if self.config.append_base_action:
+            low, high = np.concatenate([low, -np.ones(4)]), np.concatenate([high, np.ones(4)])
+        frames = 1 + self.config.history_frames
+        return gym.spaces.Box(np.tile(low, frames), np.tile(high, frames), dtype=np.float64)
+
+    def observation_space(self, inner: gym.spaces.Box) -> gym.spaces.Space[Any]:
+        """Return the agent's observation space for the env's ``inner`` one (a Dict with
+        ``critic_truth``: the actor's part and the critic's truth)."""
+        actor = self.actor_space(inner)
+        if not self.config.critic_truth:
+            return actor
+        truth = gym.spaces.Box(-np.inf, np.inf, shape=(len(TRUTH_FIELDS),), dtype=np.float64)
+        return gym.spaces.Dict({ACTOR_KEY: actor, TRUTH_KEY: truth})
+
+    def model_input(self, seen: NDArray[np.float64], truth: NDArray[np.float64] | None = None) -> Any:
+        """Return the model's observation of what the actor sees: with ``critic_truth`` a Dict whose
+        truth is ``truth`` (zeros when there is none, as for a trained agent: its actor ignores it)."""
+        if not self.config.critic_truth:
+            return seen
+        return {ACTOR_KEY: seen, TRUTH_KEY: np.zeros(len(TRUTH_FIELDS)) if truth is None else truth}
 
     def _see(self, obs: Any, start: bool) -> NDArray[np.float64]:
         o = np.asarray(obs, dtype=np.float64).reshape(-1)
@@ -248,9 +307,19 @@ class Residual:
             if start:
                 self.gate.reset()
             self.gate.update(o)
-        if not self.config.append_base_action:
-            return o
-        return np.concatenate([o, self.base_action.astype(np.float64)])
+        now = o
+        if self.config.append_base_action:
+            now = np.concatenate([o, self.base_action.astype(np.float64)])
+        frames, every = self.config.history_frames, self.config.history_every
+        if frames == 0:
+            return now
+        if start:
+            self._past.clear()
+            self._past.extend([now] * (frames * every))
+        past = list(self._past)  # the oldest first; its last is the step before this one
+        out = np.concatenate([now, *(past[-every * k] for k in range(1, frames + 1))])
+        self._past.append(now)
+        return out
 
     def start(self, obs: Any) -> NDArray[np.float64]:
         """Take an episode's first observation; return the agent's."""
@@ -366,6 +435,11 @@ class ScoreShaping:
         self._corrections = []
         self.phi, self._xte_sq, self._steps = 1.0, 0.0, 0
 
+    def deviation(self, info: dict[str, Any]) -> float:
+        """Return the step's true heading error minus the reference run's at equal progress (rad)."""
+        ref = float(np.interp(float(info["progress"]), self._ref_progress, self._ref_heading))
+        return float(info["heading_error"]) - ref
+
     def _score(self, heading_error: float | None, rms: float | None) -> float:
         from zoe_env.leaderboard.scoring import episode_score
 
@@ -386,8 +460,7 @@ class ScoreShaping:
             rms = None if deviation is None else float(metrics["rms_cross_track_error"])
             phi = self._score(deviation, rms)
         else:
-            ref = float(np.interp(float(info["progress"]), self._ref_progress, self._ref_heading))
-            phi = self._score(abs(float(info["heading_error"]) - ref), math.sqrt(self._xte_sq / self._steps))
+            phi = self._score(abs(self.deviation(info)), math.sqrt(self._xte_sq / self._steps))
         reward = self.POINTS * (phi - self.phi)
         self.phi = phi
         return reward
@@ -404,6 +477,8 @@ class ResidualAction(
     correction costs (``info["reward_correction"]``, ``info["reward_correction_rate"]``);
     ``info["base_action"]`` is the base's action of the step. With ``reward="score"`` the env's
     reward is replaced by :class:`ScoreShaping`'s (the env's own is ``info["reward_env"]``).
+    With ``critic_truth`` the observation is a Dict (:meth:`Residual.observation_space`) whose
+    ``"truth"`` holds :data:`TRUTH_FIELDS` of the step, from the simulator.
     """
 
     def __init__(self, env: gym.Env[Any, Any], **config: Any) -> None:
@@ -423,7 +498,7 @@ class ResidualAction(
         self.residual = Residual(self.config, float(getattr(env.unwrapped, "dt", 0.05)))
         inner = env.observation_space
         assert isinstance(inner, gym.spaces.Box)
-        self.observation_space = self.residual.observation_space(inner)  # type: ignore[assignment]
+        self.observation_space = self.residual.observation_space(inner)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.config.action_size,), dtype=np.float32)
         self.shaping = (
             ScoreShaping(env, self.config, float(getattr(env.unwrapped, "dt", 0.05)))
@@ -439,7 +514,37 @@ class ResidualAction(
             if (options or {}).get("reference"):
                 raise ValueError("a residual env with reward='score' runs its reference runs itself")
             self.shaping.start(int(getattr(self.env.unwrapped, "episode_seed")))  # noqa: B009
-        return self.residual.start(obs), info
+        return self._observe(self.residual.start(obs), info), info
+
+    def _observe(self, seen: NDArray[np.float64], info: dict[str, Any]) -> Any:
+        """Return the agent's observation: what it sees and, with ``critic_truth``, the step's truth."""
+        if not self.config.critic_truth:
+            return seen
+        return self.residual.model_input(seen, self.truth(info))
+
+    def truth(self, info: dict[str, Any]) -> NDArray[np.float64]:
+        """Return the critic's :data:`TRUTH_FIELDS` of the step that returned ``info``."""
+        assert self.shaping is not None  # critic_truth needs the score reward (ResidualConfig)
+        sim: Any = self.env.unwrapped  # a ZoeEnv (reward "score" requires one)
+        est = sim.backend.truth_info()["estimate"]
+        err = est["error"]
+        length = float(sim.config.episode.length)
+        values = (
+            self.shaping.deviation(info),
+            float(info["heading_error"]),
+            float(info["cross_track_error"]),
+            min(1.0, max(0.0, 1.0 - float(info["progress"]) / length)),
+            self.shaping.phi,
+            est["dh_robot"],
+            err["dh_robot"],
+            err["yaw"],
+            err["roll"],
+            err["pitch"],
+            err["axle_roll"],
+            err["steer"][0],
+            err["steer"][1],
+        )
+        return np.array(values, dtype=np.float64)
 
     def step(
         self, action: NDArray[np.float32]
@@ -455,7 +560,8 @@ class ResidualAction(
         info["reward_correction"], info["reward_correction_rate"] = magnitude, rate
         if self.residual.gate is not None:
             info["gate_open"] = self.residual.gate.open
-        return self.residual.next(obs), float(reward) + magnitude + rate, terminated, truncated, info
+        seen = self._observe(self.residual.next(obs), info)
+        return seen, float(reward) + magnitude + rate, terminated, truncated, info
 
 
 class TrainingSeeds(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
@@ -542,7 +648,8 @@ class ResidualPolicy:
     ) -> tuple[NDArray[np.float32], None]:
         start = episode_start is not None and bool(np.any(episode_start))
         seen = self.residual.start(observation) if start else self.residual.next(observation)
-        x = seen if self.stats is None else self.stats.normalize_obs(seen)
+        x = self.residual.model_input(seen)
+        x = x if self.stats is None else self.stats.normalize_obs(x)
         correction, _ = self.model.predict(x, deterministic=deterministic)
         return self.residual.act(correction), None
 

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The v2 pilots of agents/README.md, by name: `agents/pilot.sh v2b` (the second: three runs one
+# after another, one core) or `agents/pilot.sh v2c` (the third: two runs at once, a core each).
+# Resumable: a run cut off continues from its last checkpoint when the script is run again.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+run() {
+  local out=$1; shift
+  if [ -f "$out/train.json" ]; then echo "$out: done"; return; fi
+  local resume=()
+  if python -c "import sys; sys.path.insert(0, 'agents'); from pathlib import Path; from train_residual import latest_checkpoint; sys.exit(latest_checkpoint(Path('$out/checkpoints')) is None)"; then
+    resume=(--resume)
+  fi
+  zoe train --seed 1 --out "$out" --vec-env dummy --threads 1 --no-progress-bar "${resume[@]}" "$@"
+}
+case "${1:-}" in
+  v2b)
+    run runs/v2b_ff_gamma_s1 --set gamma=0.999
+    run runs/v2b_ff_scale_s1 --set residual.scale=0.1
+    run runs/v2b_ff_both_s1 --set gamma=0.999 --set residual.scale=0.1
+    ;;
+  v2c)
+    run runs/v2c_ff_asym_s1 --conf sac_asymmetric &
+    first=$!
+    run runs/v2c_ff_truth_s1 --conf sac_asymmetric --set residual.history_frames=0 &
+    second=$!
+    wait "$first"
+    wait "$second"
+    ;;
+  *)
+    echo "usage: agents/pilot.sh v2b|v2c" >&2
+    exit 2
+    ;;
+esac

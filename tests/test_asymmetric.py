@@ -1,0 +1,181 @@
+"""The asymmetric residual agent: a critic that sees the simulator's truth, an actor that does not."""
+
+from __future__ import annotations
+
+import itertools
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+
+import zoe_env  # noqa: F401
+from zoe_env.residual import (
+    ACTOR_KEY,
+    TRUTH_FIELDS,
+    TRUTH_KEY,
+    ResidualAction,
+    ResidualConfig,
+    ResidualPolicy,
+)
+
+pytest.importorskip("stable_baselines3")
+from stable_baselines3 import SAC
+from stable_baselines3.sac.policies import MultiInputPolicy
+
+from zoe_env.sb3_policies import AsymmetricSACPolicy
+
+ROOT = Path(__file__).resolve().parents[1]
+WRAPPER = {
+    "base": "kinematic_3d",
+    "mode": "turn",
+    "scale": 0.25,
+    "reward": "score",
+    "critic_truth": True,
+    "history_frames": 4,
+    "history_every": 3,
+}
+
+
+def _env(**extra):
+    return ResidualAction(gym.make("ZoeRough-v1", track="feedforward"), **{**WRAPPER, **extra})
+
+
+def _episode(env, steps: int, seed: int = 180_004):
+    """Drive ``steps`` steps of random corrections; return the observations and infos."""
+    rng = np.random.default_rng(0)
+    obs, info = env.reset(seed=seed)
+    seen, infos = [obs], [info]
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+        seen.append(obs)
+        infos.append(info)
+        assert not (terminated or truncated)
+    return seen, infos
+
+
+def _tensor(obs):
+    return {k: torch.as_tensor(v, dtype=torch.float32).unsqueeze(0) for k, v in obs.items()}
+
+
+def _actor_and_critic(policy, obs):
+    """Return the actor's distribution parameters and the critics' values of action 0.3 at ``obs``."""
+    with torch.no_grad():
+        mean, log_std, _ = policy.actor.get_action_dist_params(_tensor(obs))
+        q = torch.cat(policy.critic(_tensor(obs), torch.full((1, 1), 0.3)), dim=1)
+    return mean.detach().numpy().tobytes() + log_std.detach().numpy().tobytes(), q.detach().numpy()
+
+
+def test_the_env_is_a_dict_of_what_the_actor_sees_and_the_truth_and_passes_gymnasiums_checker():
+    env = _env()
+    assert set(env.observation_space.spaces) == {ACTOR_KEY, TRUTH_KEY}
+    assert env.observation_space[TRUTH_KEY].shape == (len(TRUTH_FIELDS),)
+    check_env(env, skip_render_check=True)
+    with pytest.raises(ValueError, match="critic_truth needs reward='score'"):
+        ResidualConfig(critic_truth=True)
+    with pytest.raises(ValueError, match="history_frames must be an integer"):
+        ResidualConfig(history_frames=-1)
+
+
+def test_the_truth_is_the_simulators_and_the_history_is_what_the_actor_saw_before():
+    env = _env()
+    seen, infos = _episode(env, 60)
+    field = {name: k for k, name in enumerate(TRUTH_FIELDS)}
+    lefts = []
+    for obs, info in zip(seen, infos, strict=True):
+        truth = obs[TRUTH_KEY]
+        assert np.all(np.isfinite(truth))
+        assert truth[field["heading_error"]] == info["heading_error"]
+        assert truth[field["cross_track_error"]] == info["cross_track_error"]
+        assert truth[field["heading_deviation"]] == env.shaping.deviation(info)
+        lefts.append(truth[field["path_left"]])
+    assert lefts[0] == 1.0 and all(b < a for a, b in itertools.pairwise(lefts[10:]))
+    # the sensing's errors, the estimate against the truth of the same reading
+    estimate = env.unwrapped.backend.truth_info()["estimate"]
+    last = seen[-1][TRUTH_KEY]
+    assert last[field["dh_robot_error"]] == estimate["error"]["dh_robot"]
+    assert last[field["yaw_error"]] == estimate["error"]["yaw"]
+    # the truth moves with the episode: the heading deviation is not a constant
+    deviations = {obs[TRUTH_KEY][field["heading_deviation"]] for obs in seen}
+    assert len(deviations) > 30
+    # frame j of the actor's input at step t is frame 0 of step t - 3j; before the start, the first
+    width = env.observation_space[ACTOR_KEY].shape[0] // 5
+    frames = [obs[ACTOR_KEY].reshape(5, width) for obs in seen]
+    for t, f in enumerate(frames):
+        for j in range(1, 5):
+            assert f[j].tobytes() == frames[max(0, t - 3 * j)][0].tobytes(), (t, j)
+
+
+def test_the_actor_does_not_move_when_only_the_truth_changes_and_the_critic_does():
+    """By value: the actor's mean and spread at every observation are bit for bit the same under
+    zeros, noise and another step's truth, and move when what it sees changes; the critics move
+    with the truth. A plain MultiInputPolicy, whose actor reads every key, fails the same check."""
+    env = _env()
+    seen, _ = _episode(env, 40)
+    rng = np.random.default_rng(1)
+    for policy_class, leaks in ((AsymmetricSACPolicy, False), (MultiInputPolicy, True)):
+        model = SAC(policy_class, env, seed=0, device="cpu", use_sde=True, learning_starts=0)
+        policy = model.policy
+        actor_moved = critic_moved = 0
+        for t, obs in enumerate(seen):
+            actor, critic = _actor_and_critic(policy, obs)
+            for truth in (
+                np.zeros(len(TRUTH_FIELDS)),
+                rng.normal(0.0, 10.0, len(TRUTH_FIELDS)),
+                seen[(t + 17) % len(seen)][TRUTH_KEY],
+            ):
+                other_actor, other_critic = _actor_and_critic(policy, {**obs, TRUTH_KEY: truth})
+                actor_moved += other_actor != actor
+                critic_moved += not np.array_equal(other_critic, critic)
+            if not leaks:
+                other = seen[(t + 17) % len(seen)][ACTOR_KEY]
+                moved, _ = _actor_and_critic(policy, {**obs, ACTOR_KEY: other})
+                assert moved != actor, t  # the actor reads what it sees
+        checks = 3 * len(seen)
+        assert critic_moved >= checks - 1
+        assert (actor_moved >= checks - 1) if leaks else actor_moved == 0
+
+
+def test_a_trained_asymmetric_agent_drives_as_its_actor_did_in_training_without_the_truth():
+    """The agent's actions on the plain env (no truth: zeros in its place) are the model's on the
+    training wrapper's observations, where the truth was the simulator's, step for step."""
+    env = _env(scale=0.2)
+    model = SAC(AsymmetricSACPolicy, env, seed=0, device="cpu", use_sde=True, learning_starts=0)
+    policy = ResidualPolicy(env.config, model)
+    plain = gym.make("ZoeRough-v1", track="feedforward")
+    wobs, _ = env.reset(seed=11)
+    obs, _ = plain.reset(seed=11)
+    corrections = set()
+    for k in range(120):
+        correction, _ = model.predict(wobs, deterministic=True)
+        corrections.add(float(correction[0]))
+        wobs, *_ = env.step(correction)
+        action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
+        obs, *_ = plain.step(action)
+        assert obs.tobytes() == wobs[ACTOR_KEY][: obs.size].tobytes(), k
+    assert len(corrections) > 50  # a correction that moves, not a zero one
+
+
+def test_zoe_train_refuses_the_truth_for_a_policy_whose_actor_would_read_it(tmp_path):
+    common = ["--out", str(tmp_path / "a"), "--timesteps", "0", "--no-progress-bar"]
+    script = str(ROOT / "agents" / "train_residual.py")
+    leak = subprocess.run(
+        [sys.executable, script, *common, "--set", "residual.critic_truth=true"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    assert leak.returncode != 0 and "critic_truth and policy" in leak.stderr
+    blind = subprocess.run(
+        [sys.executable, script, *common, "--conf", "sac_asymmetric", "--set", "residual.critic_truth=false"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    assert blind.returncode != 0 and "critic_truth and policy" in blind.stderr
