@@ -249,7 +249,7 @@ def test_zoe_train_writes_an_agent_the_leaderboard_runs_in_its_sandbox(tmp_path)
 def test_zoe_train_names_its_shipped_files_and_refuses_others_in_one_line(tmp_path):
     from zoe_env.cli import main
 
-    for name in ("sac", "sac_path_following"):
+    for name in ("sac", "sac_asymmetric", "sac_path_following"):
         done = subprocess.run(
             [sys.executable, "-m", "zoe_env", "train", "--print-conf", name],
             capture_output=True,
@@ -261,10 +261,10 @@ def test_zoe_train_names_its_shipped_files_and_refuses_others_in_one_line(tmp_pa
         path = Path(done.stdout.strip())
         assert path.is_file() and path.name == f"{name}.yml" and "ZoeRough-v1" in path.read_text()
     for argv, reason in (
-        (["--print-conf", "nope"], "no shipped file 'nope'; they are sac, sac_path_following"),
+        (["--print-conf", "nope"], "no shipped file 'nope'; they are sac, sac_asymmetric, sac_path_following"),
         (
             ["--conf", "nope", "--out", str(tmp_path / "a")],
-            "neither a shipped file (sac, sac_path_following)",
+            "neither a shipped file (sac, sac_asymmetric, sac_path_following)",
         ),
         (["--seed", "1"], "--out DIR is required"),
     ):
