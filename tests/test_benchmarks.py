@@ -164,3 +164,20 @@ def test_neyman_and_the_joint_optimum_beat_every_other_allocation_of_the_same_co
     assert design_se(sigma, doubled) * np.sqrt(2 * budget) == pytest.approx(
         design_se(sigma, best) * np.sqrt(budget)
     )
+
+
+def test_the_control_variate_estimate_finds_a_covariate_that_predicts_and_refuses_noise():
+    """The nested leave-one-out keeps a covariate that explains the difference (ratio far below 1)
+    and, given only noise, ends near 1: it does not choose on the held-out episode."""
+    from benchmarks.control_variates import nested_ratio
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=16)
+    d = 5.0 * x + rng.normal(scale=1.0, size=16)
+    ratio, chosen = nested_ratio(d, {"signal": x, "noise": rng.normal(size=16)})
+    assert ratio < 0.2 and chosen["signal"] >= 15
+    ratios = [
+        nested_ratio(rng.normal(size=16), {f"n{k}": rng.normal(size=16) for k in range(8)})[0]
+        for _ in range(60)
+    ]
+    assert 0.9 < float(np.median(ratios)) < 1.5

@@ -261,7 +261,10 @@ def test_zoe_train_names_its_shipped_files_and_refuses_others_in_one_line(tmp_pa
         path = Path(done.stdout.strip())
         assert path.is_file() and path.name == f"{name}.yml" and "ZoeRough-v1" in path.read_text()
     for argv, reason in (
-        (["--print-conf", "nope"], "no shipped file 'nope'; they are sac, sac_asymmetric, sac_path_following"),
+        (
+            ["--print-conf", "nope"],
+            "no shipped file 'nope'; they are sac, sac_asymmetric, sac_path_following",
+        ),
         (
             ["--conf", "nope", "--out", str(tmp_path / "a")],
             "neither a shipped file (sac, sac_asymmetric, sac_path_following)",

@@ -140,6 +140,7 @@ class ZoeSim:
         }
         self.nominal_friction = m.geom_friction.copy()
         self.nominal_mass = m.body_mass.copy()
+        self.friction_scale = self.mass_scale = 1.0  # the last set_friction_scale / set_mass_scale
         self.nominal_inertia = m.body_inertia.copy()
         self.ride_height = geometry.axle_drop + geometry.wheel_radius
         self._warnings = [0] * len(self.data.warning)  # MuJoCo's warning counters at the last check
@@ -199,12 +200,14 @@ class ZoeSim:
         """Scale the sliding friction of the wheels and the terrain from their nominal values."""
         geoms = [*self._wheel_geoms, self._terrain_geom]
         self.model.geom_friction[geoms, 0] = self.nominal_friction[geoms, 0] * scale
+        self.friction_scale = float(scale)
 
     def set_mass_scale(self, scale: float) -> None:
         """Scale the chassis mass and inertia from their nominal values."""
         b = self._chassis
         self.model.body_mass[b] = self.nominal_mass[b] * scale
         self.model.body_inertia[b] = self.nominal_inertia[b] * scale
+        self.mass_scale = float(scale)
 
     # -- state -----------------------------------------------------------------
 
