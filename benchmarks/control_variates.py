@@ -155,7 +155,7 @@ def measure(db: str | Path, per_stratum: int = 16) -> dict[str, Any]:
     for track, t in m["tracks"].items():
         scores = {k: np.asarray(v, dtype=float) for k, v in t["scores"].items()}
         pairs: dict[str, Any] = {}
-        for a, b in suite_design._pairs(list(scores)):
+        for a, b in suite_design.pairs_of(list(scores)):
             d = scores[a] - scores[b]
             per: dict[str, Any] = {}
             for s in m["strata"]:

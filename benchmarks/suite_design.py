@@ -12,6 +12,9 @@ time and its heading error at 1 Hz) and prints, per track:
   leaderboard's test), its CPU-seconds, and the figure of merit MDD x sqrt(CPU-seconds), lower is
   better, which scaling every stratum's count leaves unchanged; and the CPU-seconds a design needs
   to reach an MDD of 4 and of 2 points;
+* the CPU-seconds for both tracks to reach an MDD of 4 and of 2 points, with one set of counts
+  for both against each track its own episodes (a track's episode then costs only its own
+  entries' runs);
 * for episodes cut short (the heading error at a share of each episode's time, from the 1 Hz
   trace; feedforward only, as the cross-track RMS of a cut episode is not stored), each pair's
   effect, its SE and the figure SE x sqrt(CPU-seconds) / |effect|: a cut episode's errors are
@@ -93,7 +96,8 @@ def joint_optimum(
     return dict(zip(strata, (float(v) for v in n), strict=True))
 
 
-def _pairs(names: Sequence[str]) -> list[tuple[str, str]]:
+def pairs_of(names: Sequence[str]) -> list[tuple[str, str]]:
+    """Return every pair of ``names``, each once, in order."""
     return [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
 
 
@@ -128,16 +132,23 @@ def measure(db: str | Path, per_stratum: int = 16) -> dict[str, Any]:
     strata = list(dict.fromkeys(labels))
     cost: dict[str, list[float]] = defaultdict(list)
     per_episode: dict[tuple[str, str, int], float] = defaultdict(float)
+    per_track: dict[tuple[str, str, str, int], float] = defaultdict(float)
     for r in rows:
         per_episode[(r["stratum"], r["case_name"], r["seed"])] += r["wall_s"]
+        per_track[(r["track"], r["stratum"], r["case_name"], r["seed"])] += r["wall_s"]
     for (stratum, _, _), wall in per_episode.items():
         cost[stratum].append(wall)
+    track_cost: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for (track, stratum, _, _), wall in per_track.items():
+        track_cost[track][stratum].append(wall)
     out: dict[str, Any] = {
         "suite": suite.name,
         "tuning_base": TUNING_BASES["audit"],
         "per_stratum": per_stratum,
         "strata": strata,
         "cost_s": {s: float(np.mean(cost[s])) for s in strata},
+        # one episode of one track: its entries' runs and reference runs only
+        "cost_s_by_track": {t: {s: float(np.mean(track_cost[t][s])) for s in strata} for t in suite.tracks},
         "tracks": {},
         "cut_short": {},
     }
@@ -150,7 +161,7 @@ def measure(db: str | Path, per_stratum: int = 16) -> dict[str, Any]:
             if measured is not None:
                 scores[sub.name] = 100.0 * np.asarray(measured["scores"], dtype=float)
         sigma: dict[str, dict[str, float]] = {}
-        for a, b in _pairs(list(scores)):
+        for a, b in pairs_of(list(scores)):
             d = scores[a] - scores[b]
             sigma[f"{a} - {b}"] = {s: float(np.std(d[np.array(labels) == s], ddof=1)) for s in strata}
         out["tracks"][track] = {
@@ -187,7 +198,7 @@ def measure(db: str | Path, per_stratum: int = 16) -> dict[str, Any]:
                 values.append(100.0 * scoring.episode_score(suite.rule, track, e, None))
             cut[name] = values
         pairs: dict[str, Any] = {}
-        for a, b in _pairs(names):
+        for a, b in pairs_of(names):
             d = np.asarray(cut[a]) - np.asarray(cut[b])
             pairs[f"{a} - {b}"] = {
                 "sigma": {s: float(np.std(d[np.array(labels) == s], ddof=1)) for s in strata},
@@ -234,6 +245,32 @@ def designs(m: dict[str, Any], today: Mapping[str, int]) -> dict[str, Any]:
     return out
 
 
+def per_track_counts(m: dict[str, Any]) -> dict[str, Any]:
+    """Return the CPU-seconds for both tracks to reach each MDD of :data:`TARGETS`: with one set of
+    counts for both (the joint optimum, every episode run by every entry) and with each track its
+    own episodes (Neyman on that track's own cost: a suite whose tracks draw separate seeds)."""
+    strata, cost = m["strata"], m["cost_s"]
+    tracks = list(m["tracks"])
+    med = {t: _median_sigma(m["tracks"][t]["sigma"], strata) for t in tracks}
+    budget = 1000.0  # any: the merit MDD x sqrt(CPU-s) does not depend on it
+    shared = joint_optimum([med[t] for t in tracks], cost, budget)
+    shared_merit = max(mdd_of(_median_pair_se(m["tracks"][t]["sigma"], shared)) for t in tracks) * math.sqrt(
+        budget
+    )
+    own: dict[str, float] = {}
+    for t in tracks:
+        c = m["cost_s_by_track"][t]
+        counts = neyman(med[t], c, budget)
+        own[t] = mdd_of(_median_pair_se(m["tracks"][t]["sigma"], counts)) * math.sqrt(budget)
+    return {
+        f"{g:g}": {
+            "shared_counts_cpu_s": (shared_merit / g) ** 2,
+            "own_counts_cpu_s": {t: (own[t] / g) ** 2 for t in tracks},
+        }
+        for g in TARGETS
+    }
+
+
 def cut_short(m: dict[str, Any], today: Mapping[str, int]) -> dict[str, Any]:
     """Return per share of the episode's time and per feedforward pair: its effect, SE, CPU-seconds
     and SE x sqrt(CPU-seconds) / |effect| (lower is better), at heading-v1's counts.
@@ -254,7 +291,7 @@ def cut_short(m: dict[str, Any], today: Mapping[str, int]) -> dict[str, Any]:
     return out
 
 
-def table(m: dict[str, Any], d: dict[str, Any], cuts: dict[str, Any]) -> str:
+def table(m: dict[str, Any], d: dict[str, Any], cuts: dict[str, Any], split: dict[str, Any]) -> str:
     """Return the study's tables as Markdown (benchmarks/README.md carries them)."""
     strata = m["strata"]
     tracks = list(m["tracks"])
@@ -287,6 +324,22 @@ def table(m: dict[str, Any], d: dict[str, Any], cuts: dict[str, Any]) -> str:
                 f"{r['cpu_s_for_4'] / 3600:.2f} / {r['cpu_s_for_2'] / 3600:.2f}"
             )
         lines.append(f"| {name} | {counts} | {row['cpu_s']:.0f} | " + " | ".join(cells) + " |")
+    tracks_text = " + ".join(tracks)
+    lines += [
+        "",
+        "Both tracks to one MDD: one set of counts for both (every entry runs every episode) against "
+        "each track its own episodes (Neyman on its own cost), CPU-hours:",
+        "",
+        f"| MDD (points) | shared counts | own counts, {tracks_text} | own counts, in all |",
+        "|---:|---:|---:|---:|",
+    ]
+    for g, r in split.items():
+        own = r["own_counts_cpu_s"]
+        lines.append(
+            f"| {float(g):.0f} | {r['shared_counts_cpu_s'] / 3600:.2f} | "
+            + " + ".join(f"{own[t] / 3600:.2f}" for t in tracks)
+            + f" | {sum(own.values()) / 3600:.2f} |"
+        )
     lines += [
         "",
         "Feedforward, heading-v1's counts, episodes cut short (the heading error at a share of each "
@@ -316,12 +369,14 @@ def main(argv: list[str] | None = None) -> int:
     m = measure(args.db, args.per_stratum)
     d = designs(m, today)
     cuts = cut_short(m, today)
-    print(table(m, d, cuts))
+    split = per_track_counts(m)
+    print(table(m, d, cuts, split))
     if args.json:
         for track in m["tracks"].values():
             track.pop("scores")
         Path(args.json).write_text(
-            json.dumps({"measured": m, "designs": d, "cut_short": cuts}, indent=1) + "\n"
+            json.dumps({"measured": m, "designs": d, "cut_short": cuts, "per_track_counts": split}, indent=1)
+            + "\n"
         )
     return 0
 
