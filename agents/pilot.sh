@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The v2 pilots of agents/README.md, by name: `agents/pilot.sh v2b` (the second: three runs one
-# after another, one core) or `agents/pilot.sh v2c` (the third: two runs at once, a core each).
+# after another, one core), `agents/pilot.sh v2c` or `v2d` (the third, the fourth: two runs at
+# once, a core each).
 # Resumable: a run cut off continues from its last checkpoint when the script is run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,8 +28,16 @@ case "${1:-}" in
     wait "$first"
     wait "$second"
     ;;
+  v2d)
+    run runs/v2d_ff_suite_s1 --env ZoeSuite-v1 &
+    first=$!
+    run runs/v2d_ff_suite_asym_s1 --conf sac_asymmetric --env ZoeSuite-v1 &
+    second=$!
+    wait "$first"
+    wait "$second"
+    ;;
   *)
-    echo "usage: agents/pilot.sh v2b|v2c" >&2
+    echo "usage: agents/pilot.sh v2b|v2c|v2d" >&2
     exit 2
     ;;
 esac

@@ -9,6 +9,9 @@ the zoo's format, keyed by env id: the algorithm's hyperparameters, ``n_timestep
 --gym-packages zoe_env --env ZoeRough-v1 --conf-file "$(zoe train --print-conf sac)"`` trains
 from the same file.
 
+``--env ZoeSuite-v1`` trains on the default suite's strata (``zoe_env.residual.SuiteMix``: every
+episode one stratum's case, as the leaderboard runs it), from the file's ``ZoeSuite-v1`` key.
+
 Seeds: every training episode's seed is drawn from the training range (0-99,999) by
 ``TrainingSeeds``, whatever ``--seed`` is; validation replays the same tuning seeds
 (:data:`VALIDATION_SEEDS`) at every evaluation. The leaderboard's evaluation range is never met.

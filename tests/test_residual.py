@@ -546,3 +546,57 @@ def test_the_score_rewards_return_is_the_points_the_leaderboard_takes_off(base, 
         env.reset(seed=seed, options={"reference": True})
     with pytest.raises(ValueError, match="reward must be one of"):
         ResidualConfig(reward="progress")
+
+
+def test_the_suite_mix_runs_each_episode_as_the_leaderboard_runs_its_case_and_draws_every_stratum():
+    """ZoeSuite-v1 on a seed is the drawn case's env on that seed, bit for bit; the seed decides the
+    draw; over many seeds every stratum comes with about equal chance."""
+    from collections import Counter
+
+    from zoe_env.leaderboard.suite import load_suite
+
+    suite = load_suite()
+    mix = gym.make("ZoeSuite-v1", track="feedforward")
+    counts: Counter[str] = Counter()
+    for seed in range(400):
+        draw = np.random.default_rng([seed, 0x5EED])
+        cases = list(suite.strata.values())[int(draw.integers(len(suite.strata)))]
+        counts[cases.name] += 1
+    assert set(counts) == set(suite.strata) and all(25 <= n <= 75 for n in counts.values()), counts
+    for seed in (3, 4, 5):
+        obs, info = mix.reset(seed=seed)
+        case = suite.case(info["stratum"], info["case"])
+        again, again_info = mix.reset(seed=seed)
+        assert (again_info["stratum"], again_info["case"]) == (info["stratum"], info["case"])
+        own = gym.make(case.env_id, track="feedforward", **case.kwargs)
+        ref, _ = own.reset(seed=seed)
+        assert obs.tobytes() == again.tobytes() == ref.tobytes()
+        rng = np.random.default_rng(seed)
+        for _ in range(30):
+            action = rng.uniform(-1, 1, 4).astype(np.float32)
+            a, *_ = mix.step(action)
+            b, *_ = own.step(action)
+            assert a.tobytes() == b.tobytes()
+        own.close()
+    check_env(mix.unwrapped, skip_render_check=True)
+
+
+def test_the_score_reward_on_the_suite_mix_runs_each_reference_in_its_own_cases_env():
+    env = ResidualAction(
+        TrainingSeeds(gym.make("ZoeSuite-v1", track="feedforward")),
+        base="kinematic_3d",
+        mode="turn",
+        reward="score",
+    )
+    seen = set()
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        active = env.unwrapped.active
+        assert env.shaping.reference_env is not active
+        assert env.shaping.reference_env.config == active.config  # the same case, on flat ground
+        assert 0 <= active.episode_seed <= 99_999  # TrainingSeeds' range
+        seen.add(info["stratum"])
+        for _ in range(5):
+            _, reward, *_ = env.step(np.zeros(1, dtype=np.float32))
+            assert np.isfinite(reward)
+    assert len(seen) >= 3

@@ -40,6 +40,9 @@ def _register() -> None:
         if env_id not in gymnasium.registry:
             # no max_episode_steps: the env ends its episodes itself (distance, stuck, time)
             gymnasium.register(env_id, entry_point="zoe_env.env:ZoeEnv", kwargs=kwargs)
+    if "ZoeSuite-v1" not in gymnasium.registry:
+        # training on the default suite's strata: every episode one of them (zoe_env.residual.SuiteMix)
+        gymnasium.register("ZoeSuite-v1", entry_point="zoe_env.residual:SuiteMix")
 
 
 _register()

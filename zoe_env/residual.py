@@ -6,6 +6,8 @@
   wrapper an agent trains in) and :class:`ResidualPolicy` (a trained agent on the leaderboard or
   over the hardware link) both drive through it, so they act alike by construction.
 * :class:`TrainingSeeds`: unseeded resets draw their episode seeds from one range (training).
+* :class:`SuiteMix` (``ZoeSuite-v1``): every episode one stratum of a suite, so that training
+  meets the distribution the leaderboard scores (on training seeds, never the suite's own).
 * With ``critic_truth`` the training env's observation is a Dict: ``"observation"``, what the
   actor sees (the track's observation, the base's action, their history), and ``"truth"``, the
   simulator's privileged values of :data:`TRUTH_FIELDS` for the critic only
@@ -41,6 +43,7 @@ __all__ = [
     "ResidualAction",
     "ResidualConfig",
     "ResidualPolicy",
+    "SuiteMix",
     "TerrainGate",
     "TrainingSeeds",
     "ValidationSeeds",
@@ -386,15 +389,13 @@ class ScoreShaping:
     POINTS = 100.0
 
     def __init__(self, env: gym.Env[Any, Any], config: ResidualConfig, dt: float) -> None:
-        import pickle
-
         from zoe_env.leaderboard.suite import load_suite
 
         self.rule = load_suite().rule  # the default suite's: the score the board gives
         self.track = config.track
         self.residual = Residual(config, dt)  # its own base (and gate) for the reference runs
-        # a fresh env of the same configuration (ZoeEnv pickles as its constructor's arguments)
-        self.reference_env = pickle.loads(pickle.dumps(env.unwrapped))
+        self._references: dict[int, Any] = {}  # per simulated env: a fresh env of its configuration
+        self.reference_env: Any = self._reference_env(simulated(env))
         self._seed = 0
         self._ref_progress = np.zeros(1)
         self._ref_heading = np.zeros(1)
@@ -426,8 +427,18 @@ class ScoreShaping:
         final = float(metrics["final_heading_error"]) if metrics["completed"] else None
         return progress, heading, final
 
-    def start(self, episode_seed: int) -> None:
-        """Drive the base through ``episode_seed``'s reference run; the next episode is that seed's."""
+    def _reference_env(self, sim: Any) -> Any:
+        import pickle
+
+        if id(sim) not in self._references:  # ZoeEnv pickles as its constructor's arguments
+            self._references[id(sim)] = pickle.loads(pickle.dumps(sim))
+        return self._references[id(sim)]
+
+    def start(self, episode_seed: int, sim: Any = None) -> None:
+        """Drive the base through ``episode_seed``'s reference run (in a copy of ``sim``, the ZoeEnv
+        of the episode, by default the first's); the next episode is that seed's."""
+        if sim is not None:
+            self.reference_env = self._reference_env(sim)
         self._seed = int(episode_seed)
         progress, heading, _ = self._reference([])
         self._ref_progress = np.maximum.accumulate(np.asarray(progress))
@@ -489,12 +500,7 @@ class ResidualAction(
             raise ValueError(f"the residual's track {config['track']!r} is not the env's ({track!r})")
         self.config = ResidualConfig.from_dict({**config, "track": track}, "ResidualAction")
         if self.config.reward == "score":
-            from zoe_env.env import ZoeEnv
-
-            if not isinstance(env.unwrapped, ZoeEnv):
-                raise ValueError(
-                    "reward='score' needs a simulated ZoeEnv: it runs the episode's reference runs"
-                )
+            simulated(env)  # raises unless the episodes are simulated: it runs their reference runs
         self.residual = Residual(self.config, float(getattr(env.unwrapped, "dt", 0.05)))
         inner = env.observation_space
         assert isinstance(inner, gym.spaces.Box)
@@ -513,7 +519,8 @@ class ResidualAction(
         if self.shaping is not None:
             if (options or {}).get("reference"):
                 raise ValueError("a residual env with reward='score' runs its reference runs itself")
-            self.shaping.start(int(getattr(self.env.unwrapped, "episode_seed")))  # noqa: B009
+            sim = simulated(self.env)
+            self.shaping.start(int(sim.episode_seed), sim)
         return self._observe(self.residual.start(obs), info), info
 
     def _observe(self, seen: NDArray[np.float64], info: dict[str, Any]) -> Any:
@@ -525,7 +532,7 @@ class ResidualAction(
     def truth(self, info: dict[str, Any]) -> NDArray[np.float64]:
         """Return the critic's :data:`TRUTH_FIELDS` of the step that returned ``info``."""
         assert self.shaping is not None  # critic_truth needs the score reward (ResidualConfig)
-        sim: Any = self.env.unwrapped  # a ZoeEnv (reward "score" requires one)
+        sim = simulated(self.env)
         est = sim.backend.truth_info()["estimate"]
         err = est["error"]
         length = float(sim.config.episode.length)
@@ -562,6 +569,75 @@ class ResidualAction(
             info["gate_open"] = self.residual.gate.open
         seen = self._observe(self.residual.next(obs), info)
         return seen, float(reward) + magnitude + rate, terminated, truncated, info
+
+
+def simulated(env: gym.Env[Any, Any]) -> Any:
+    """Return the ZoeEnv that runs ``env``'s episode under way (a :class:`SuiteMix`'s active one)."""
+    from zoe_env.env import ZoeEnv
+
+    inner = env.unwrapped
+    inner = getattr(inner, "active", inner) if isinstance(inner, SuiteMix) else inner
+    if not isinstance(inner, ZoeEnv):
+        raise ValueError(
+            f"reward='score' and critic_truth need a simulated ZoeEnv (or ZoeSuite-v1), not "
+            f"{type(inner).__name__}: they run the episode's reference runs and read its truth"
+        )
+    return inner
+
+
+class SuiteMix(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
+    """Every episode one stratum of ``suite`` (each with equal chance, as the score weighs them),
+    one of its cases (equal chance), on the episode seed given to :meth:`reset`: the env id and
+    kwargs the leaderboard runs that case with, on the seed the trainer chose (``TrainingSeeds``
+    keeps it in the training range). ``active`` is the ZoeEnv of the episode under way; one is
+    built per case, at its first episode. ``info["stratum"]`` and ``info["case"]`` name the draw.
+    """
+
+    metadata = {"render_modes": []}  # noqa: RUF012
+
+    def __init__(self, track: str = interface.DEFAULT_TRACK, suite: str | None = None) -> None:
+        from zoe_env.leaderboard.suite import load_suite
+
+        interface.check_track(track)
+        self.track = track
+        self.suite = load_suite() if suite is None else load_suite(suite)
+        self.strata = [[(st.name, case) for case in st.cases] for st in self.suite.strata.values()]
+        self.observation_space = interface.observation_space(track)  # type: ignore[assignment]
+        self.action_space = interface.action_space()  # type: ignore[assignment]
+        self._envs: dict[tuple[str, str], Any] = {}
+        self.active: Any = self._env(*self.strata[0][0])
+        self.dt = float(self.active.dt)
+
+    def _env(self, stratum: str, case: Any) -> Any:
+        key = (stratum, case.name)
+        if key not in self._envs:
+            env: Any = gym.make(case.env_id, track=self.track, **case.kwargs).unwrapped
+            if getattr(self, "dt", env.dt) != env.dt:
+                raise ValueError(f"{stratum}/{case.name} runs at {1 / env.dt:g} Hz, not {1 / self.dt:g}")
+            self._envs[key] = env
+        return self._envs[key]
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float64], dict[str, Any]]:
+        super().reset(seed=seed)
+        episode = int(seed) if seed is not None else int(self.np_random.integers(2**31))
+        draw = np.random.default_rng([episode, 0x5EED])  # the draw is the seed's: same seed, same case
+        cases = self.strata[int(draw.integers(len(self.strata)))]
+        stratum, case = cases[int(draw.integers(len(cases)))]
+        self.active = self._env(stratum, case)
+        obs, info = self.active.reset(seed=episode, options=options)
+        return obs, {**info, "stratum": stratum, "case": case.name}
+
+    def step(
+        self, action: NDArray[np.float32]
+    ) -> tuple[NDArray[np.float64], SupportsFloat, bool, bool, dict[str, Any]]:
+        out: tuple[NDArray[np.float64], SupportsFloat, bool, bool, dict[str, Any]] = self.active.step(action)
+        return out
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
 
 
 class TrainingSeeds(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):

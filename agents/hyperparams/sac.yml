@@ -1,7 +1,7 @@
 # rl-baselines3-zoo hyperparameters, keyed by env id: the residual agent of the feedforward track.
 # `zoe train --conf sac --seed S --out DIR` and `python -m rl_zoo3.train --algo sac --gym-packages
 # zoe_env --env ZoeRough-v1 --conf-file "$(zoe train --print-conf sac)"` read it.
-ZoeRough-v1:
+ZoeRough-v1: &feedforward
   n_timesteps: 60000
   n_envs: 2
   # observations span rad, m and rad/s: normalised (SB3's VecNormalize), rewards as they are
@@ -52,3 +52,10 @@ ZoeRough-v1:
   use_sde_at_warmup: true
   sde_sample_freq: 10
   policy_kwargs: "dict(net_arch=[128, 128], log_std_init=-3)"
+# the same agent trained on the default suite's strata (`zoe train --env ZoeSuite-v1`): every
+# episode one stratum's case, as the leaderboard runs it, on a training seed; the strata set the
+# terrain, command, randomisation and length
+ZoeSuite-v1:
+  <<: *feedforward
+  env_kwargs:
+    track: feedforward

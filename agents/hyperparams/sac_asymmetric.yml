@@ -3,7 +3,7 @@
 # run, the path left, the sensing's errors) and the actor the rover's observation, its base's
 # action and their last 2 s. `zoe train --conf sac_asymmetric` only: rl-baselines3-zoo resolves
 # a policy by SB3's alias, not by a dotted class path.
-ZoeRough-v1:
+ZoeRough-v1: &asymmetric
   n_timesteps: 60000
   n_envs: 2
   # every key of the Dict observation normalised (SB3's VecNormalize), rewards as they are
@@ -47,3 +47,10 @@ ZoeRough-v1:
   use_sde_at_warmup: true
   sde_sample_freq: 10
   policy_kwargs: "dict(net_arch=[128, 128], log_std_init=-3)"
+# the same agent trained on the default suite's strata (`zoe train --conf sac_asymmetric --env
+# ZoeSuite-v1`): every episode one stratum's case, as the leaderboard runs it, on a training
+# seed; the strata set the terrain, command, randomisation and length
+ZoeSuite-v1:
+  <<: *asymmetric
+  env_kwargs:
+    track: feedforward
