@@ -239,13 +239,20 @@ def train(args: argparse.Namespace) -> Path:
     policy = hyper.get("policy", "MlpPolicy")
     if isinstance(policy, str) and "." in policy:  # a class by its dotted path, as the callbacks are
         module, _, name = policy.rpartition(".")
-        hyper["policy"] = getattr(importlib.import_module(module), name)
-    asymmetric = getattr(hyper.get("policy"), "__name__", "") == "AsymmetricSACPolicy"
-    if bool(wrapper.get("critic_truth", False)) != asymmetric:
+        try:
+            hyper["policy"] = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError) as err:
+            raise SystemExit(f"zoe train: policy {policy!r} cannot be imported: {err}") from None
+    from zoe_env.sb3_policies import AsymmetricSACPolicy
+
+    chosen = hyper.get("policy")
+    asymmetric = isinstance(chosen, type) and issubclass(chosen, AsymmetricSACPolicy)
+    if (wrapper.get("critic_truth", False) is True) != asymmetric or (asymmetric and algo is not SAC):
         raise SystemExit(
             "zoe train: residual critic_truth and policy zoe_env.sb3_policies.AsymmetricSACPolicy go "
-            f"together (got critic_truth {wrapper.get('critic_truth', False)}, policy {policy}): "
-            "any other policy would let the actor see the truth, or find none"
+            f"together, with --algo sac (got critic_truth {wrapper.get('critic_truth', False)!r}, "
+            f"policy {policy}, --algo {args.algo}): any other policy would let the actor see the "
+            "truth, or find none"
         )
     if algo is not PPO:  # an off-policy warm-up: SB3's default learning_starts when the file has none
         import inspect

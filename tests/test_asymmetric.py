@@ -179,3 +179,68 @@ def test_zoe_train_refuses_the_truth_for_a_policy_whose_actor_would_read_it(tmp_
         timeout=300,
     )
     assert blind.returncode != 0 and "critic_truth and policy" in blind.stderr
+    td3 = subprocess.run(
+        [sys.executable, script, *common, "--conf", "sac_asymmetric", "--algo", "td3"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    assert td3.returncode != 0 and "with --algo sac" in td3.stderr
+    assert not (tmp_path / "a").exists()  # refused before anything was built
+
+
+def test_under_latency_the_truth_holds_the_error_of_what_the_actor_sees_and_the_draws():
+    """With readings two steps late, each sensing error is the observation's value minus the truth
+    now (so it holds the latency's share), and the draws are the episode's."""
+    from zoe_env import interface
+
+    env = _env()
+    lagged = ResidualAction(
+        gym.make("ZoeRough-v1", track="feedforward", randomisation={"latency_steps": [2, 2]}), **WRAPPER
+    )
+    field = {name: k for k, name in enumerate(TRUTH_FIELDS)}
+    roll = interface.field_slice("roll", "feedforward").start
+    for e, latency in ((env, 0), (lagged, 2)):
+        seen, infos = _episode(e, 40)
+        for obs, info in zip(seen, infos, strict=True):
+            truth = obs[TRUTH_KEY]
+            now = e.unwrapped.backend.truth_info()["estimate"] if obs is seen[-1] else None
+            if now is not None:
+                assert truth[field["roll_error"]] == pytest.approx(
+                    obs[ACTOR_KEY][roll] - now["roll"], abs=1e-12
+                )
+            length = e.unwrapped.config.episode.length
+            assert truth[field["path_left"]] == pytest.approx(1.0 - info["progress"] / length, abs=1e-12)
+            assert truth[field["latency_steps"]] == latency
+            assert truth[field["friction_scale"]] == truth[field["mass_scale"]] == 1.0
+
+
+def test_a_critic_truth_agent_whose_actor_reads_the_truth_is_refused_at_load(tmp_path):
+    env = _env()
+    for policy_class, refused in ((MultiInputPolicy, True), (AsymmetricSACPolicy, False)):
+        folder = tmp_path / policy_class.__name__
+        folder.mkdir()
+        SAC(policy_class, env, seed=0, device="cpu", learning_starts=0).save(str(folder / "model.zip"))
+        env.config.dump(folder)
+        if refused:
+            with pytest.raises(ValueError, match="must read its observation only"):
+                ResidualPolicy.load(folder)
+        else:
+            assert ResidualPolicy.load(folder).config.critic_truth
+
+
+def test_the_history_starts_without_being_told_and_keeps_copies_of_what_it_saw():
+    """A first call without ``episode_start`` starts the history; a caller reusing its observation
+    buffer does not rewrite the frames already kept."""
+    from zoe_env.residual import Residual
+
+    r = Residual(ResidualConfig(history_frames=2, history_every=1, append_base_action=False))
+    buffer = np.zeros(
+        r.actor_space(gym.make("ZoeRough-v1", track="feedforward").observation_space).shape[0] // 3
+    )
+    outs = []
+    for k in (1.0, 2.0, 3.0):
+        buffer[:] = k
+        outs.append(r.next(buffer))
+    assert [float(o[0]) for o in outs[-1].reshape(3, -1)] == [3.0, 2.0, 1.0]

@@ -548,21 +548,32 @@ def test_the_score_rewards_return_is_the_points_the_leaderboard_takes_off(base, 
         ResidualConfig(reward="progress")
 
 
-def test_the_suite_mix_runs_each_episode_as_the_leaderboard_runs_its_case_and_draws_every_stratum():
+def test_the_suite_mix_runs_each_episode_as_the_leaderboard_runs_its_case_and_weighs_as_the_board():
     """ZoeSuite-v1 on a seed is the drawn case's env on that seed, bit for bit; the seed decides the
-    draw; over many seeds every stratum comes with about equal chance."""
+    draw; consecutive seeds (the validation episodes) meet every stratum; a stratum's cases come
+    in proportion to their scored seeds, as the board pools them; unseeded, the training range."""
     from collections import Counter
 
     from zoe_env.leaderboard.suite import load_suite
 
+    sys.path.insert(0, str(ROOT / "agents"))
+    try:
+        from train_residual import VALIDATION_SEEDS
+    finally:
+        sys.path.remove(str(ROOT / "agents"))
+
     suite = load_suite()
     mix = gym.make("ZoeSuite-v1", track="feedforward")
-    counts: Counter[str] = Counter()
-    for seed in range(400):
-        draw = np.random.default_rng([seed, 0x5EED])
-        cases = list(suite.strata.values())[int(draw.integers(len(suite.strata)))]
-        counts[cases.name] += 1
-    assert set(counts) == set(suite.strata) and all(25 <= n <= 75 for n in counts.values()), counts
+    met = {mix.reset(seed=seed)[1]["stratum"] for seed in VALIDATION_SEEDS}
+    assert met == set(suite.strata)
+    ramp = suite.strata["ramp"]
+    h = list(suite.strata).index("ramp")
+    drawn = Counter(mix.reset(seed=h + len(suite.strata) * k)[1]["case"] for k in range(300))
+    total = sum(len(c.seeds) for c in ramp.cases)
+    assert len(ramp.cases) > 1 and len({len(c.seeds) for c in ramp.cases}) > 1  # unequal, so it tells
+    for case in ramp.cases:
+        expected = 300 * len(case.seeds) / total
+        assert abs(drawn[case.name] - expected) < 4 * np.sqrt(expected) + 1, (case.name, drawn, expected)
     for seed in (3, 4, 5):
         obs, info = mix.reset(seed=seed)
         case = suite.case(info["stratum"], info["case"])
@@ -578,7 +589,12 @@ def test_the_suite_mix_runs_each_episode_as_the_leaderboard_runs_its_case_and_dr
             b, *_ = own.step(action)
             assert a.tobytes() == b.tobytes()
         own.close()
+    mix.reset(seed=7)
+    for _ in range(20):
+        mix.reset()
+        assert 0 <= mix.unwrapped.active.episode_seed < 100_000
     check_env(mix.unwrapped, skip_render_check=True)
+    mix.close()
 
 
 def test_the_score_reward_on_the_suite_mix_runs_each_reference_in_its_own_cases_env():

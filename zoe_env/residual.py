@@ -78,13 +78,18 @@ TRUTH_FIELDS = (
     "path_left",  # share of the episode's length still to drive, 1 at the start, 0 at the end
     "score_so_far",  # the score the episode would get if it ended now (ScoreShaping's Phi)
     "dh_robot",  # m: the true rise of the robot origin over the last control step
-    "dh_robot_error",  # m: the rover's estimate minus the truth; the lines below, the same
+    # what the actor's observation reports (the reading latency_steps old) minus the truth now
+    "dh_robot_error",  # m
     "yaw_error",  # rad
     "roll_error",  # rad
     "pitch_error",  # rad
     "axle_roll_error",  # rad
     "steer_error_front",  # rad
     "steer_error_rear",  # rad
+    # the episode's randomisation draws (the sensor noise's scale is not kept by the backend)
+    "latency_steps",
+    "friction_scale",
+    "mass_scale",
 )
 _TURN = np.array(TURN_PATTERN, dtype=np.float32)
 
@@ -303,7 +308,7 @@ class Residual:
         return {ACTOR_KEY: seen, TRUTH_KEY: np.zeros(len(TRUTH_FIELDS)) if truth is None else truth}
 
     def _see(self, obs: Any, start: bool) -> NDArray[np.float64]:
-        o = np.asarray(obs, dtype=np.float64).reshape(-1)
+        o = np.array(obs, dtype=np.float64).reshape(-1)  # a copy: the history keeps it
         action, _ = self.base.predict(o, episode_start=np.array([start]), deterministic=True)
         self.base_action = np.asarray(action, dtype=np.float32).reshape(4)
         if self.gate is not None:
@@ -316,7 +321,7 @@ class Residual:
         frames, every = self.config.history_frames, self.config.history_every
         if frames == 0:
             return now
-        if start:
+        if start or not self._past:  # an episode's first step (or a caller that never said so)
             self._past.clear()
             self._past.extend([now] * (frames * every))
         past = list(self._past)  # the oldest first; its last is the step before this one
@@ -532,9 +537,12 @@ class ResidualAction(
     def truth(self, info: dict[str, Any]) -> NDArray[np.float64]:
         """Return the critic's :data:`TRUTH_FIELDS` of the step that returned ``info``."""
         assert self.shaping is not None  # critic_truth needs the score reward (ResidualConfig)
+        from zoe_env.kinematics import wrap_angle
+
         sim = simulated(self.env)
-        est = sim.backend.truth_info()["estimate"]
-        err = est["error"]
+        backend = sim.backend
+        true = backend.truth_info()["estimate"]  # the truth now (odometry frame)
+        seen = backend.last.state  # what the observation reports: latency_steps readings old
         length = float(sim.config.episode.length)
         values = (
             self.shaping.deviation(info),
@@ -542,14 +550,17 @@ class ResidualAction(
             float(info["cross_track_error"]),
             min(1.0, max(0.0, 1.0 - float(info["progress"]) / length)),
             self.shaping.phi,
-            est["dh_robot"],
-            err["dh_robot"],
-            err["yaw"],
-            err["roll"],
-            err["pitch"],
-            err["axle_roll"],
-            err["steer"][0],
-            err["steer"][1],
+            true["dh_robot"],
+            seen.dh_robot - true["dh_robot"],
+            wrap_angle(seen.yaw - true["yaw"]),
+            seen.roll - true["roll"],
+            seen.pitch - true["pitch"],
+            seen.axle_roll - true["axle_roll"],
+            seen.steer[0] - true["steer"][0],
+            seen.steer[1] - true["steer"][1],
+            float(backend.latency),
+            backend.sim.friction_scale,
+            backend.sim.mass_scale,
         )
         return np.array(values, dtype=np.float64)
 
@@ -586,11 +597,14 @@ def simulated(env: gym.Env[Any, Any]) -> Any:
 
 
 class SuiteMix(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
-    """Every episode one stratum of ``suite`` (each with equal chance, as the score weighs them),
-    one of its cases (equal chance), on the episode seed given to :meth:`reset`: the env id and
-    kwargs the leaderboard runs that case with, on the seed the trainer chose (``TrainingSeeds``
-    keeps it in the training range). ``active`` is the ZoeEnv of the episode under way; one is
-    built per case, at its first episode. ``info["stratum"]`` and ``info["case"]`` name the draw.
+    """Every episode one stratum of ``suite`` and one of its cases, on the episode seed given to
+    :meth:`reset`, as the board weighs them: the stratum is the seed's remainder modulo the count
+    of strata (equal weights; any run of consecutive seeds, such as the validation episodes, meets
+    every stratum), the case is drawn from the seed in proportion to its scored seeds (the board
+    pools a stratum's episodes). The env id and kwargs are those the leaderboard runs the case
+    with. An unseeded reset draws its seed from the training range; ``TrainingSeeds`` does the
+    same. ``active`` is the ZoeEnv of the episode under way; one is built per case, at its first
+    episode. ``info["stratum"]`` and ``info["case"]`` name the draw.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012
@@ -602,6 +616,9 @@ class SuiteMix(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self.track = track
         self.suite = load_suite() if suite is None else load_suite(suite)
         self.strata = [[(st.name, case) for case in st.cases] for st in self.suite.strata.values()]
+        self.weights = [
+            np.array([len(case.seeds) for _, case in cases], dtype=float) for cases in self.strata
+        ]
         self.observation_space = interface.observation_space(track)  # type: ignore[assignment]
         self.action_space = interface.action_space()  # type: ignore[assignment]
         self._envs: dict[tuple[str, str], Any] = {}
@@ -620,11 +637,17 @@ class SuiteMix(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
+        from zoe_env.leaderboard.suite import SEED_RANGES
+
         super().reset(seed=seed)
-        episode = int(seed) if seed is not None else int(self.np_random.integers(2**31))
-        draw = np.random.default_rng([episode, 0x5EED])  # the draw is the seed's: same seed, same case
-        cases = self.strata[int(draw.integers(len(self.strata)))]
-        stratum, case = cases[int(draw.integers(len(cases)))]
+        training = SEED_RANGES["training"]
+        episode = (
+            int(seed) if seed is not None else int(self.np_random.integers(training.start, training.stop))
+        )
+        h = episode % len(self.strata)
+        cases, weights = self.strata[h], self.weights[h]
+        pick = np.random.default_rng([episode, 0x5EED]).choice(len(cases), p=weights / weights.sum())
+        stratum, case = cases[int(pick)]
         self.active = self._env(stratum, case)
         obs, info = self.active.reset(seed=episode, options=options)
         return obs, {**info, "stratum": stratum, "case": case.name}
@@ -697,6 +720,11 @@ class ResidualPolicy:
     def __init__(self, config: ResidualConfig, model: Any, stats: Any = None, dt: float = 0.05) -> None:
         self.config, self.model, self.stats = config, model, stats
         self.residual = Residual(config, dt)
+        # zeros in the truth's place, of the size the model was trained with (its actor ignores them)
+        space = getattr(model, "observation_space", None)
+        self._no_truth: NDArray[np.float64] | None = None
+        if config.critic_truth and isinstance(space, gym.spaces.Dict):
+            self._no_truth = np.zeros(int(np.prod(space[TRUTH_KEY].shape or (len(TRUTH_FIELDS),))))
 
     @classmethod
     def load(cls, folder: str | Path, dt: float = 0.05) -> ResidualPolicy:
@@ -711,6 +739,15 @@ class ResidualPolicy:
             model = getattr(stable_baselines3, config.algo).load(str(folder / MODEL_FILE), device="cpu")
         except FileNotFoundError:
             raise FileNotFoundError(f"{folder / MODEL_FILE}: the agent's model is missing") from None
+        if config.critic_truth:
+            from zoe_env.sb3_policies import ActorView
+
+            if not isinstance(getattr(model.policy.actor, "features_extractor", None), ActorView):
+                raise ValueError(
+                    f"{folder}: a critic_truth agent's actor must read its observation only "
+                    f"(zoe_env.sb3_policies.AsymmetricSACPolicy), not {type(model.policy).__name__}'s: "
+                    "trained on the truth, it would act on zeros in its place"
+                )
         stats = None
         stats_path = folder / NORMALIZATION_FILE
         if stats_path.is_file():
@@ -724,7 +761,7 @@ class ResidualPolicy:
     ) -> tuple[NDArray[np.float32], None]:
         start = episode_start is not None and bool(np.any(episode_start))
         seen = self.residual.start(observation) if start else self.residual.next(observation)
-        x = self.residual.model_input(seen)
+        x = self.residual.model_input(seen, self._no_truth)
         x = x if self.stats is None else self.stats.normalize_obs(x)
         correction, _ = self.model.predict(x, deterministic=deterministic)
         return self.residual.act(correction), None

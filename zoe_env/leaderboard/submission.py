@@ -97,6 +97,7 @@ _RESULT_MODULES = (
     "rollout.py",
     "leaderboard/runner.py",
     "residual.py",
+    "sb3_policies.py",
     "leaderboard/submission.py",
 )
 
