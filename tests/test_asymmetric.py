@@ -162,31 +162,19 @@ def test_a_trained_asymmetric_agent_drives_as_its_actor_did_in_training_without_
 
 def test_zoe_train_refuses_the_truth_for_a_policy_whose_actor_would_read_it(tmp_path):
     common = ["--out", str(tmp_path / "a"), "--timesteps", "0", "--no-progress-bar"]
-    script = str(ROOT / "agents" / "train_residual.py")
-    leak = subprocess.run(
-        [sys.executable, script, *common, "--set", "residual.critic_truth=true"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
-    assert leak.returncode != 0 and "critic_truth and policy" in leak.stderr
-    blind = subprocess.run(
-        [sys.executable, script, *common, "--conf", "sac_asymmetric", "--set", "residual.critic_truth=false"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
-    assert blind.returncode != 0 and "critic_truth and policy" in blind.stderr
-    td3 = subprocess.run(
-        [sys.executable, script, *common, "--conf", "sac_asymmetric", "--algo", "td3"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
-    assert td3.returncode != 0 and "with --algo sac" in td3.stderr
+    for extra, reason in (
+        (["--set", "residual.critic_truth=true"], "critic_truth and policy"),  # sac.yml's MlpPolicy
+        (["--conf", "sac_asymmetric", "--set", "residual.critic_truth=false"], "critic_truth and policy"),
+        (["--conf", "sac_asymmetric", "--algo", "td3"], "with --algo sac"),
+    ):
+        done = subprocess.run(
+            [sys.executable, str(ROOT / "agents" / "train_residual.py"), *common, *extra],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=300,
+        )
+        assert done.returncode != 0 and reason in done.stderr, (extra, done.stderr[-2000:])
     assert not (tmp_path / "a").exists()  # refused before anything was built
 
 
