@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The v2 pilots of agents/README.md, by name: `agents/pilot.sh v2b` (the second: three runs one
 # after another, one core), `agents/pilot.sh v2c` or `v2d` (the third, the fourth: two runs at
-# once, a core each).
+# once, a core each), `agents/pilot.sh v2e` (the fifth: one run).
 # Resumable: a run cut off continues from its last checkpoint when the script is run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -36,8 +36,11 @@ case "${1:-}" in
     wait "$first"
     wait "$second"
     ;;
+  v2e)
+    run runs/v2e_ff_delay_s1 --set actor_delay=10000
+    ;;
   *)
-    echo "usage: agents/pilot.sh v2b|v2c|v2d" >&2
+    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e" >&2
     exit 2
     ;;
 esac

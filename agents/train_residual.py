@@ -216,7 +216,7 @@ def train(args: argparse.Namespace) -> Path:
         torch.set_num_threads(args.threads)
     hyper = load_hyperparams(conf_path(args.conf), args.env)
     overrides = _overrides(args.set)
-    algo = {"sac": SAC, "td3": TD3, "ppo": PPO}[args.algo]
+    algo: Any = {"sac": SAC, "td3": TD3, "ppo": PPO}[args.algo]
     n_timesteps = int(args.timesteps if args.timesteps is not None else hyper.pop("n_timesteps"))
     hyper.pop("n_timesteps", None)
     n_envs = int(hyper.pop("n_envs", 1))
@@ -243,11 +243,18 @@ def train(args: argparse.Namespace) -> Path:
             hyper["policy"] = getattr(importlib.import_module(module), name)
         except (ImportError, AttributeError) as err:
             raise SystemExit(f"zoe train: policy {policy!r} cannot be imported: {err}") from None
-    from zoe_env.sb3_policies import AsymmetricSACPolicy
+    from zoe_env.sb3_policies import AsymmetricSACPolicy, CriticFirstSAC
+
+    if "actor_delay" in hyper:  # gradient steps of the critics alone before the actor moves (SAC)
+        if algo is not SAC:
+            raise SystemExit(f"zoe train: actor_delay is SAC's (CriticFirstSAC), not --algo {args.algo}'s")
+        algo = CriticFirstSAC
 
     chosen = hyper.get("policy")
     asymmetric = isinstance(chosen, type) and issubclass(chosen, AsymmetricSACPolicy)
-    if (wrapper.get("critic_truth", False) is True) != asymmetric or (asymmetric and algo is not SAC):
+    if (wrapper.get("critic_truth", False) is True) != asymmetric or (
+        asymmetric and not issubclass(algo, SAC)
+    ):
         raise SystemExit(
             "zoe train: residual critic_truth and policy zoe_env.sb3_policies.AsymmetricSACPolicy go "
             f"together, with --algo sac (got critic_truth {wrapper.get('critic_truth', False)!r}, "
@@ -364,7 +371,8 @@ def train(args: argparse.Namespace) -> Path:
     if normalize:
         train_env.save(str(out / "vecnormalize.pkl"))  # type: ignore[union-attr]
     track = env_kwargs.get("track", "path_following")
-    ResidualConfig.from_dict({**wrapper, "track": track, "algo": algo.__name__}).dump(out)
+    name = "SAC" if issubclass(algo, SAC) else algo.__name__  # how the agent loads (CriticFirstSAC is SAC)
+    ResidualConfig.from_dict({**wrapper, "track": track, "algo": name}).dump(out)
     record = {
         "env": args.env,
         "conf": args.conf,  # a shipped file's name, or the path as given

@@ -232,3 +232,23 @@ def test_the_history_starts_without_being_told_and_keeps_copies_of_what_it_saw()
         buffer[:] = k
         outs.append(r.next(buffer))
     assert [float(o[0]) for o in outs[-1].reshape(3, -1)] == [3.0, 2.0, 1.0]
+
+
+def test_critic_first_sac_keeps_its_actor_bit_for_bit_until_the_delay_and_then_moves_it():
+    from zoe_env.sb3_policies import CriticFirstSAC
+
+    def params(module):
+        return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+    for delay, actor_moves in ((10_000, False), (100, True)):
+        model = CriticFirstSAC(
+            "MlpPolicy", "Pendulum-v1", seed=0, device="cpu", learning_starts=50, actor_delay=delay
+        )
+        actor, critic = params(model.actor), params(model.critic)
+        model.learn(300)
+        moved = {k: not torch.equal(v, params(model.actor)[k]) for k, v in actor.items()}
+        assert any(not torch.equal(v, params(model.critic)[k]) for k, v in critic.items())
+        assert any(moved.values()) == actor_moves, delay
+        assert model.actor_released == actor_moves
+    with pytest.raises(ValueError, match="actor_delay must be an integer"):
+        CriticFirstSAC("MlpPolicy", "Pendulum-v1", actor_delay=-1)

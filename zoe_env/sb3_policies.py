@@ -1,9 +1,13 @@
-"""SB3 policies of the residual agents (this module imports stable-baselines3: the rl extra).
+"""SB3 policies and algorithms of the residual agents (this module imports stable-baselines3: the rl extra).
 
 :class:`AsymmetricSACPolicy` is SAC's ``MultiInputPolicy`` whose actor reads only the
 ``"observation"`` key of a residual env's Dict observation (``ResidualConfig.critic_truth``)
 and whose critics read every key, the simulator's truth included: the critic judges an action
 with what the actor cannot know, and the trained actor needs nothing but the rover's sensing.
+
+:class:`CriticFirstSAC` is SAC whose actor stays exactly as it started (at its base, with
+``start_at_base``) for its first ``actor_delay`` gradient steps while the critics learn: the
+actor then follows a critic that has seen data, not a random one.
 """
 
 from __future__ import annotations
@@ -12,13 +16,14 @@ from typing import Any
 
 import gymnasium as gym
 import torch
+from stable_baselines3 import SAC
 from stable_baselines3.common.preprocessing import get_flattened_obs_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import Actor, MultiInputPolicy
 
 from zoe_env.residual import ACTOR_KEY
 
-__all__ = ["ActorView", "AsymmetricSACPolicy"]
+__all__ = ["ActorView", "AsymmetricSACPolicy", "CriticFirstSAC"]
 
 
 class ActorView(BaseFeaturesExtractor):
@@ -50,3 +55,27 @@ class AsymmetricSACPolicy(MultiInputPolicy):
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Actor:
         assert isinstance(self.observation_space, gym.spaces.Dict)
         return super().make_actor(ActorView(self.observation_space))
+
+
+class CriticFirstSAC(SAC):
+    """SAC whose actor (and its gSDE noise) does not move for the first ``actor_delay`` gradient
+    steps: its learning rate is 0 until then, and its optimizer starts afresh when it moves.
+
+    Saved and loaded as SAC is; ``stable_baselines3.SAC.load`` runs a saved one as a policy.
+    """
+
+    def __init__(self, *args: Any, actor_delay: int = 0, **kwargs: Any) -> None:
+        if isinstance(actor_delay, bool) or not isinstance(actor_delay, int) or actor_delay < 0:
+            raise ValueError(f"actor_delay must be an integer >= 0 (gradient steps), got {actor_delay!r}")
+        self.actor_delay = actor_delay
+        self.actor_released = actor_delay == 0
+        super().__init__(*args, **kwargs)
+
+    def _update_learning_rate(self, optimizers: Any) -> None:
+        super()._update_learning_rate(optimizers)
+        if self._n_updates < self.actor_delay:
+            for group in self.actor.optimizer.param_groups:
+                group["lr"] = 0.0
+        elif not self.actor_released:  # the moments gathered at rate 0 are not the actor's to keep
+            self.actor.optimizer.state.clear()
+            self.actor_released = True
