@@ -264,7 +264,8 @@ def train(args: argparse.Namespace) -> Path:
     if algo is not PPO:  # an off-policy warm-up: SB3's default learning_starts when the file has none
         import inspect
 
-        default = inspect.signature(algo.__init__).parameters["learning_starts"].default
+        parent = SAC if issubclass(algo, SAC) else algo  # CriticFirstSAC takes SAC's arguments
+        default = inspect.signature(parent.__init__).parameters["learning_starts"].default
         warm_up = int(hyper.get("learning_starts", default))
         if warm_up and not (hyper.get("use_sde") and hyper.get("use_sde_at_warmup")):
             raise SystemExit(

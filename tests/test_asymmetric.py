@@ -252,3 +252,18 @@ def test_critic_first_sac_keeps_its_actor_bit_for_bit_until_the_delay_and_then_m
         assert model.actor_released == actor_moves
     with pytest.raises(ValueError, match="actor_delay must be an integer"):
         CriticFirstSAC("MlpPolicy", "Pendulum-v1", actor_delay=-1)
+
+
+def test_zoe_train_runs_critic_first_sac_from_its_setting_and_saves_an_agent_that_loads_as_sac(tmp_path):
+    out = tmp_path / "agent"
+    args = ["--out", str(out), "--timesteps", "0", "--no-progress-bar", "--set", "actor_delay=500"]
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "agents" / "train_residual.py"), *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    agent = ResidualPolicy.load(out)
+    assert agent.config.algo == "SAC" and agent.model.actor_delay == 500
