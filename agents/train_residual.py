@@ -40,11 +40,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from zoe_env.leaderboard.suite import TUNING_BASES
+
 HERE = Path(__file__).resolve().parent
 SHIPPED_CONFS = {path.stem: path for path in sorted((HERE / "hyperparams").glob("*.yml"))}
-# tuning seeds (zoe_env.leaderboard.suite.TUNING_BASES["agents_validation"]), replayed at every
-# evaluation, so that the points of a learning curve compare
-VALIDATION_SEEDS = tuple(range(100_000, 100_008))
+# tuning seeds, replayed at every evaluation, so that the points of a learning curve compare
+VALIDATION_SEEDS = tuple(range(TUNING_BASES["agents_validation"], TUNING_BASES["agents_validation"] + 8))
 MAX_SEED = 2**31 - 1  # what numpy and torch accept as a seed
 
 

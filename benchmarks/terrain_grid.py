@@ -26,8 +26,10 @@ from typing import Any
 
 import numpy as np
 
+from zoe_env.leaderboard.suite import SEED_RANGES
+
 GRIDS = (0.10, 0.125, 0.15)
-TUNING_SEEDS = 100_000  # zoe_env.leaderboard.suite.SEED_RANGES["tuning"].start
+TUNING_SEEDS = SEED_RANGES["tuning"].start
 RAMP_TOLERANCE_DEG = 0.05
 CUT_TOLERANCE_POINTS = 5.0
 SURFACE_TOLERANCE = 0.02

@@ -671,10 +671,14 @@ class TrainingSeeds(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
     draw, so a vector env's ``seed`` still makes a run reproducible.
     """
 
-    def __init__(self, env: gym.Env[Any, Any], low: int = 0, high: int = 99_999) -> None:
+    def __init__(self, env: gym.Env[Any, Any], low: int | None = None, high: int | None = None) -> None:
+        from zoe_env.leaderboard.suite import SEED_RANGES, seed_purpose
+
+        training = SEED_RANGES["training"]
+        low = training.start if low is None else low
+        high = training.stop - 1 if high is None else high
         gym.utils.RecordConstructorArgs.__init__(self, low=low, high=high)
         super().__init__(env)
-        from zoe_env.leaderboard.suite import seed_purpose
 
         if not (0 <= low <= high) or seed_purpose(low) != seed_purpose(high):
             raise ValueError(f"[{low}, {high}] must be an ordered range within one seed purpose")
