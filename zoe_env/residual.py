@@ -744,9 +744,9 @@ class ResidualPolicy:
         except FileNotFoundError:
             raise FileNotFoundError(f"{folder / MODEL_FILE}: the agent's model is missing") from None
         if config.critic_truth:
-            from zoe_env.sb3_policies import ActorView
-
-            if not isinstance(getattr(model.policy.actor, "features_extractor", None), ActorView):
+            # zoe_env.sb3_policies.ActorView says which key it reads (that module sits above this one)
+            extractor = getattr(model.policy.actor, "features_extractor", None)
+            if getattr(extractor, "reads_only", None) != ACTOR_KEY:
                 raise ValueError(
                     f"{folder}: a critic_truth agent's actor must read its observation only "
                     f"(zoe_env.sb3_policies.AsymmetricSACPolicy), not {type(model.policy).__name__}'s: "

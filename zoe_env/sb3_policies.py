@@ -36,11 +36,11 @@ class ActorView(BaseFeaturesExtractor):
                 f"critic_truth), got {observation_space}"
             )
         super().__init__(observation_space, get_flattened_obs_dim(observation_space[key]))
-        self.key = key
+        self.reads_only = key  # the one key it reads (ResidualPolicy.load checks it)
         self.flatten = torch.nn.Flatten()
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
-        out: torch.Tensor = self.flatten(observations[self.key])
+        out: torch.Tensor = self.flatten(observations[self.reads_only])
         return out
 
 
