@@ -97,8 +97,8 @@ def covariates(env_id: str, kwargs: dict[str, Any], seed: int) -> dict[str, floa
 def _height(hf: Any, x: float, y: float) -> float:
     try:
         return float(hf.height_at(x, y))
-    except ValueError:  # off the map (the path's end on a short map): the edge's height
-        return float("nan")
+    except ValueError:  # off the map (the path's end on a short map): NaN, and nested_ratio
+        return float("nan")  # then leaves out every covariate read from these heights
 
 
 def nested_ratio(d: np.ndarray, x: dict[str, np.ndarray]) -> tuple[float, dict[str, int]]:

@@ -541,7 +541,7 @@ class ResidualAction(
 
         sim = simulated(self.env)
         backend = sim.backend
-        true = backend.truth_info()["estimate"]  # the truth now (odometry frame)
+        true = backend.sensors.truth()  # the truth now (odometry frame); truth_info()'s "estimate"
         seen = backend.last.state  # what the observation reports: latency_steps readings old
         length = float(sim.config.episode.length)
         values = (
