@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The v2 pilots of agents/README.md, by name: `agents/pilot.sh v2b` (the second: three runs one
 # after another, one core), `agents/pilot.sh v2c` or `v2d` (the third, the fourth: two runs at
-# once, a core each), `agents/pilot.sh v2e` (the fifth: one run).
+# once, a core each), `agents/pilot.sh v2e` (the fifth: one run), `agents/pilot.sh v2f` (the sixth:
+# two at once).
 # Resumable: a run cut off continues from its last checkpoint when the script is run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -39,8 +40,17 @@ case "${1:-}" in
   v2e)
     run runs/v2e_ff_delay_s1 --set actor_delay=10000
     ;;
+  v2f)
+    run runs/v2f_ff_suite_asym_slow_s1 --conf sac_asymmetric --env ZoeSuite-v1 --set actor_lr_scale=0.1 &
+    first=$!
+    run runs/v2f_ff_suite_asym_wide_s1 --conf sac_asymmetric --env ZoeSuite-v1 --set actor_delay=10000 \
+      --set "policy_kwargs=dict(net_arch=[128, 128], log_std_init=-1)" &
+    second=$!
+    wait "$first"
+    wait "$second"
+    ;;
   *)
-    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e" >&2
+    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e|v2f" >&2
     exit 2
     ;;
 esac

@@ -246,10 +246,12 @@ def train(args: argparse.Namespace) -> Path:
             raise SystemExit(f"zoe train: policy {policy!r} cannot be imported: {err}") from None
     from zoe_env.sb3_policies import AsymmetricSACPolicy, CriticFirstSAC
 
-    if "actor_delay" in hyper:  # gradient steps of the critics alone before the actor moves (SAC)
-        if algo is not SAC:
-            raise SystemExit(f"zoe train: actor_delay is SAC's (CriticFirstSAC), not --algo {args.algo}'s")
-        algo = CriticFirstSAC
+    # the critics alone for actor_delay gradient steps, then the actor at actor_lr_scale of their rate
+    for key in ("actor_delay", "actor_lr_scale"):
+        if key in hyper:
+            if algo not in (SAC, CriticFirstSAC):
+                raise SystemExit(f"zoe train: {key} is SAC's (CriticFirstSAC), not --algo {args.algo}'s")
+            algo = CriticFirstSAC
 
     chosen = hyper.get("policy")
     asymmetric = isinstance(chosen, type) and issubclass(chosen, AsymmetricSACPolicy)

@@ -254,9 +254,36 @@ def test_critic_first_sac_keeps_its_actor_bit_for_bit_until_the_delay_and_then_m
         CriticFirstSAC("MlpPolicy", "Pendulum-v1", actor_delay=-1)
 
 
+def test_critic_first_sac_moves_its_actor_at_its_scale_of_the_critics_rate_and_that_step_is_smaller():
+    from zoe_env.sb3_policies import CriticFirstSAC
+
+    def actor_step(scale):
+        model = CriticFirstSAC(
+            "MlpPolicy", "Pendulum-v1", seed=0, device="cpu", learning_starts=50, actor_lr_scale=scale
+        )
+        before = {k: v.detach().clone() for k, v in model.actor.state_dict().items()}
+        model.learn(120)
+        lrs = (
+            [g["lr"] for g in model.actor.optimizer.param_groups],
+            [g["lr"] for g in model.critic.optimizer.param_groups],
+        )
+        moved = sum(float((v - before[k]).abs().sum()) for k, v in model.actor.state_dict().items())
+        return lrs, moved
+
+    (full_actor, full_critic), full_moved = actor_step(1.0)
+    (slow_actor, slow_critic), slow_moved = actor_step(0.1)
+    assert full_actor == full_critic == slow_critic
+    assert slow_actor == pytest.approx([0.1 * lr for lr in slow_critic])
+    assert 0.0 < slow_moved < 0.5 * full_moved
+    for bad in (0.0, 1.5, True, "0.1"):
+        with pytest.raises(ValueError, match="actor_lr_scale must be a number in"):
+            CriticFirstSAC("MlpPolicy", "Pendulum-v1", actor_lr_scale=bad)
+
+
 def test_zoe_train_runs_critic_first_sac_from_its_setting_and_saves_an_agent_that_loads_as_sac(tmp_path):
     out = tmp_path / "agent"
     args = ["--out", str(out), "--timesteps", "0", "--no-progress-bar", "--set", "actor_delay=500"]
+    args += ["--set", "actor_lr_scale=0.25"]
     done = subprocess.run(
         [sys.executable, str(ROOT / "agents" / "train_residual.py"), *args],
         capture_output=True,
@@ -267,3 +294,4 @@ def test_zoe_train_runs_critic_first_sac_from_its_setting_and_saves_an_agent_tha
     assert done.returncode == 0, done.stderr[-3000:]
     agent = ResidualPolicy.load(out)
     assert agent.config.algo == "SAC" and agent.model.actor_delay == 500
+    assert agent.model.actor_lr_scale == 0.25

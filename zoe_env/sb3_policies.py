@@ -7,7 +7,9 @@ with what the actor cannot know, and the trained actor needs nothing but the rov
 
 :class:`CriticFirstSAC` is SAC whose actor stays exactly as it started (at its base, with
 ``start_at_base``) for its first ``actor_delay`` gradient steps while the critics learn: the
-actor then follows a critic that has seen data, not a random one.
+actor then follows a critic that has seen data, not a random one. Its ``actor_lr_scale`` moves
+the actor at that fraction of the critics' learning rate (two timescales: the critic keeps up
+with the actor it judges).
 """
 
 from __future__ import annotations
@@ -60,14 +62,22 @@ class AsymmetricSACPolicy(MultiInputPolicy):
 class CriticFirstSAC(SAC):
     """SAC whose actor (and its gSDE noise) does not move for the first ``actor_delay`` gradient
     steps: its learning rate is 0 until then, and its optimizer starts afresh when it moves.
+    From then on the actor's learning rate is ``actor_lr_scale`` times the critics' (in (0, 1]).
 
     Saved and loaded as SAC is; ``stable_baselines3.SAC.load`` runs a saved one as a policy.
     """
 
-    def __init__(self, *args: Any, actor_delay: int = 0, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, actor_delay: int = 0, actor_lr_scale: float = 1.0, **kwargs: Any) -> None:
         if isinstance(actor_delay, bool) or not isinstance(actor_delay, int) or actor_delay < 0:
             raise ValueError(f"actor_delay must be an integer >= 0 (gradient steps), got {actor_delay!r}")
+        if (
+            isinstance(actor_lr_scale, bool)
+            or not isinstance(actor_lr_scale, (int, float))
+            or not 0.0 < actor_lr_scale <= 1.0
+        ):
+            raise ValueError(f"actor_lr_scale must be a number in (0, 1], got {actor_lr_scale!r}")
         self.actor_delay = actor_delay
+        self.actor_lr_scale = float(actor_lr_scale)
         self.actor_released = actor_delay == 0
         super().__init__(*args, **kwargs)
 
@@ -76,6 +86,10 @@ class CriticFirstSAC(SAC):
         if self._n_updates < self.actor_delay:
             for group in self.actor.optimizer.param_groups:
                 group["lr"] = 0.0
-        elif not self.actor_released:  # the moments gathered at rate 0 are not the actor's to keep
+            return
+        if not self.actor_released:  # the moments gathered at rate 0 are not the actor's to keep
             self.actor.optimizer.state.clear()
             self.actor_released = True
+        if self.actor_lr_scale != 1.0:
+            for group in self.actor.optimizer.param_groups:
+                group["lr"] *= self.actor_lr_scale
