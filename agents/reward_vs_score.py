@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -89,9 +88,10 @@ def measure_one(
     import gymnasium as gym
 
     import zoe_env  # noqa: F401
-    from zoe_env.leaderboard.scoring import episode_score
+    from zoe_env.leaderboard.scoring import score_episode
     from zoe_env.leaderboard.suite import load_suite
     from zoe_env.residual import ResidualAction
+    from zoe_env.rollout import summarise
 
     track, policy, (stratum, env_id, kwargs, seed) = job
     wrapper = _residual_kwargs(track)
@@ -101,13 +101,9 @@ def measure_one(
     plain = ResidualAction(gym.make(env_id, track=track, **kwargs), **{**wrapper, "reward": "env"})
     score_return, env_return, costs, info = _drive(scored, seed, policy, False)
     _, _, _, ref_info = _drive(plain, seed, policy, True)  # the corrected controller's own reference
-    run, ref = info["metrics"], ref_info["metrics"]
-    rule = load_suite().rule
-    if run["completed"] and ref["completed"]:
-        error = abs(math.degrees(run["final_heading_error"] - ref["final_heading_error"]))
-        score = episode_score(rule, track, error, float(run["rms_cross_track_error"]))
-    else:
-        score = episode_score(rule, track, None, None)
+    run = summarise(seed, info["metrics"], 0.0, False, None).as_dict()
+    ref = summarise(seed, ref_info["metrics"], 0.0, True, None).as_dict()
+    score = score_episode(load_suite().rule, track, run, ref).score
     scored.close()
     plain.close()
     return {

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -65,7 +64,7 @@ def score_one(job: tuple[str, tuple[str, str, dict[str, Any], int]]) -> dict[str
 
     import zoe_env  # noqa: F401
     from zoe_env.leaderboard.entries import load_baseline
-    from zoe_env.leaderboard.scoring import episode_score
+    from zoe_env.leaderboard.scoring import score_episode
     from zoe_env.leaderboard.suite import load_suite
     from zoe_env.rollout import run_episode
 
@@ -76,9 +75,7 @@ def score_one(job: tuple[str, tuple[str, str, dict[str, Any], int]]) -> dict[str
     run = run_episode(env, policy, seed)
     ref = run_episode(env, policy, seed, reference=True)
     env.close()
-    error = abs(run.final_heading_error_deg - ref.final_heading_error_deg)
-    ok = run.completed and ref.completed and math.isfinite(error)
-    score = episode_score(load_suite().rule, TRACK, error if ok else None, None)
+    score = score_episode(load_suite().rule, TRACK, run.as_dict(), ref.as_dict()).score
     return {"sensing": name, "stratum": stratum, "seed": seed, "score": 100.0 * score}
 
 

@@ -36,13 +36,15 @@ def tuning_suite(per_stratum: int) -> Any:
 
 def _episode(
     task: tuple[str, dict[str, float], str, dict[str, Any], int],
-) -> tuple[float | None, float | None]:
-    """Return (|final heading error against the reference run| (deg) or None, RMS cross-track (m))."""
+) -> float:
+    """Return the episode's path-following score (``scoring.score_episode``)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import gymnasium as gym
 
     import zoe_env  # noqa: F401
     from zoe_env import controllers
+    from zoe_env.leaderboard import scoring
+    from zoe_env.leaderboard.suite import load_suite
     from zoe_env.rollout import run_episode
 
     cls_name, gains, env_id, kwargs, seed = task
@@ -50,9 +52,7 @@ def _episode(
     policy = getattr(controllers, cls_name)(dt=env.dt, **gains)
     run = run_episode(env, policy, seed)
     ref = run_episode(env, policy, seed, reference=True)
-    if not (run.completed and ref.completed):
-        return None, None
-    return abs(run.final_heading_error_deg - ref.final_heading_error_deg), run.rms_cross_track_m
+    return scoring.score_episode(load_suite().rule, "path_following", run.as_dict(), ref.as_dict()).score
 
 
 def tune(
@@ -77,9 +77,8 @@ def tune(
     k = 0
     for cls, grid in candidates.items():
         for gains in grid:
-            measured = results[k : k + len(episodes)]
+            s = results[k : k + len(episodes)]
             k += len(episodes)
-            s = [scoring.episode_score(suite.rule, "path_following", e, x) for e, x in measured]
             score = scoring.compare({"x": np.asarray(s)}, labels, suite.rule)[0]["x"].score
             out.setdefault(cls, []).append((gains, score))
     return out

@@ -53,12 +53,16 @@ def episodes_of(episodes: list[Any]) -> list[list[Any]]:
 
 def _episode(
     task: tuple[str, str, dict[str, Any], str, dict[str, Any], int],
-) -> tuple[float | None, float | None]:
+) -> tuple[float | None, float | None, float]:
+    """Return (|final heading error against the reference run| (deg) or None, the run's RMS
+    cross-track (m) or None, the episode's score): ``scoring.score_episode``'s."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import gymnasium as gym
 
     import zoe_env  # noqa: F401
+    from zoe_env.leaderboard import scoring
     from zoe_env.leaderboard.entries import load_baseline
+    from zoe_env.leaderboard.suite import load_suite
     from zoe_env.rollout import run_episode
 
     controller, track, sensing, env_id, kwargs, seed = task
@@ -66,9 +70,8 @@ def _episode(
     policy = load_baseline(controller).make_policy(env.observation_space, env.action_space)
     run = run_episode(env, policy, seed)
     ref = run_episode(env, policy, seed, reference=True)
-    if not (run.completed and ref.completed):
-        return None, None
-    return abs(run.final_heading_error_deg - ref.final_heading_error_deg), run.rms_cross_track_m
+    scored = scoring.score_episode(load_suite().rule, track, run.as_dict(), ref.as_dict())
+    return scored.heading_error_deg, scored.rms_cross_track_m, scored.score
 
 
 def study(
@@ -105,10 +108,10 @@ def study(
     nominal: dict[str, Any] = {}
     for label, _, _ in variants:
         out[label] = {}
-        for c, track in controllers:
+        for c, _ in controllers:
             measured = results[k : k + len(episodes)]
             k += len(episodes)
-            s = np.asarray([scoring.episode_score(suite.rule, track, e, x) for e, x in measured])
+            s = np.asarray([score for _, _, score in measured])
             if label == "nominal":
                 nominal[c] = s
                 scores, _ = scoring.compare({"x": s}, labels, suite.rule)

@@ -184,18 +184,13 @@ def measure(db: str | Path, per_stratum: int = 16) -> dict[str, Any]:
             for ep in suite.episodes():
                 run = seen.get((name, ep.stratum, ep.case, ep.seed, False))
                 ref = seen.get((name, ep.stratum, ep.case, ep.seed, True))
-                if run is None or ref is None or not run["completed"] or not ref["completed"]:
-                    values.append(100.0 * suite.rule.failure_score)
-                    continue
-                trace, ref_trace = run["trace"], ref["trace"]
-                k = max(0, min(len(trace), len(ref_trace)) - 1)
-                k = min(k, round(share * k)) if share < 1.0 else k
-                e = (
-                    abs(run["final_heading_error_deg"] - ref["final_heading_error_deg"])
-                    if share == 1.0
-                    else abs(trace[k] - ref_trace[k])
-                )
-                values.append(100.0 * scoring.episode_score(suite.rule, track, e, None))
+                if share < 1.0 and run is not None and ref is not None:  # the episodes cut at step k
+                    trace, ref_trace = run["trace"], ref["trace"]
+                    k = max(0, min(len(trace), len(ref_trace)) - 1)
+                    k = min(k, round(share * k))
+                    run = {**run, "final_heading_error_deg": trace[k]}
+                    ref = {**ref, "final_heading_error_deg": ref_trace[k]}
+                values.append(100.0 * scoring.score_episode(suite.rule, track, run, ref).score)
             cut[name] = values
         pairs: dict[str, Any] = {}
         for a, b in pairs_of(names):

@@ -233,3 +233,61 @@ def test_the_baselines_readme_names_every_shipped_entry_and_the_current_flags():
     for name in files:
         assert f"`{name}.py`" in page, name
     assert "--scenario" not in page and "--stratum" in page
+
+
+def _markdown_header(markdown: str, track: str) -> list[str]:
+    lines = markdown.splitlines()
+    header = lines[lines.index(f"**{track}**") + 2]
+    return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", header)[1:-1]]
+
+
+def test_every_format_shows_the_ranked_table_s_columns_and_a_new_column_is_one_line(monkeypatch):
+    import json
+    from html.parser import HTMLParser
+
+    from zoe_env.leaderboard import report as rep
+    from zoe_env.leaderboard.html import to_html
+
+    class Heads(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.table, self.cell, self.heads, self.rows = "", None, {}, {}
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "table":
+                self.table = dict(attrs).get("id", "")
+            elif tag in ("th", "td"):
+                self.cell = tag
+
+        def handle_data(self, data):
+            if self.cell == "th":
+                self.heads.setdefault(self.table, []).append(data)
+            elif self.cell == "td":
+                self.rows.setdefault(self.table, []).append(data)
+            self.cell = None
+
+    report = json.loads((DOCS / "leaderboard.json").read_text())
+    extra = rep.Column("a new column", "completion", ".3f")
+    for columns in (rep.RANK_COLUMNS, (*rep.RANK_COLUMNS, extra)):
+        monkeypatch.setattr(rep, "RANK_COLUMNS", columns)
+        titles = [c.title for c in columns]
+        parser = Heads()
+        parser.feed(to_html(report, images={}))
+        text = rep.to_table(report).splitlines()
+        for track, t in report["tracks"].items():
+            assert _markdown_header(rep.to_markdown(report), track) == titles  # docs/leaderboard.md
+            assert parser.heads[f"rank-{track}"] == titles  # the HTML page
+            header = text[text.index(f"== {track} ==") + 1]
+            assert re.split(r"\s{2,}", header.strip()) == titles  # the terminal's
+            # each entry's row: one cell per column, its value as the column formats it
+            cells = parser.rows[f"rank-{track}"][: len(titles) * len(t["entries"])]
+            for k, e in enumerate(t["entries"]):
+                row = cells[k * len(titles) : (k + 1) * len(titles)]
+                assert row == [rep.cell(c, e) for c in columns]
+        assert (
+            _markdown_header(rep.to_markdown(report, ["feedforward"], detail=False), "feedforward") == titles
+        )
+    assert (
+        titles[-1] == "a new column"
+        and rep.cell(extra, report["tracks"]["feedforward"]["entries"][0]) == "1.000"
+    )

@@ -517,7 +517,7 @@ def test_the_score_rewards_return_is_the_points_the_leaderboard_takes_off(base, 
     env's own reward charged it (its heading term is against the commanded path)."""
     import math
 
-    from zoe_env.leaderboard.scoring import episode_score
+    from zoe_env.leaderboard.scoring import score_episode
     from zoe_env.leaderboard.suite import load_suite
     from zoe_env.rollout import run_episode
 
@@ -538,8 +538,7 @@ def test_the_score_rewards_return_is_the_points_the_leaderboard_takes_off(base, 
     policy = ResidualPolicy(ResidualConfig(**config, track=track), _Constant(correction))
     run = run_episode(plain, policy, seed)
     ref = run_episode(plain, policy, seed, reference=True)
-    error = abs(run.final_heading_error_deg - ref.final_heading_error_deg)
-    score = episode_score(load_suite().rule, track, error, run.rms_cross_track_m)
+    score = score_episode(load_suite().rule, track, run.as_dict(), ref.as_dict()).score
     assert steps > 20 and score < 1.0
     assert total == pytest.approx(100.0 * (score - 1.0), abs=1e-9)
     with pytest.raises(ValueError, match="reference runs itself"):

@@ -40,6 +40,47 @@ def test_a_failure_scores_zero_and_a_score_is_bounded_and_monotone():
     assert pf[0][0] == 1.0 and pf[-1][-1] == 0.0
 
 
+def _summary(final_deg: float, rms: float = 0.2, completed: bool = True, failure: str | None = None) -> dict:
+    return {
+        "completed": completed,
+        "failure": failure,
+        "final_heading_error_deg": final_deg,
+        "rms_cross_track_m": rms,
+    }
+
+
+def test_an_episode_is_scored_on_its_run_against_its_reference_and_each_failure_is_named():
+    run, ref = _summary(-3.0, rms=0.4), _summary(1.5, rms=0.05)
+    ff = scoring.score_episode(RULE, "feedforward", run, ref)
+    assert ff.failure is None and ff.heading_error_deg == 4.5 and ff.rms_cross_track_m == 0.4
+    assert ff.score == scoring.episode_score(RULE, "feedforward", 4.5, None)
+    pf = scoring.score_episode(RULE, "path_following", run, ref)
+    assert pf.score == scoring.episode_score(RULE, "path_following", 4.5, 0.4)
+    worse = scoring.score_episode(
+        RULE, "path_following", _summary(-3.0, rms=0.8), ref
+    )  # the run's RMS counts
+    assert worse.score < pf.score and worse.heading_error_deg == 4.5
+    # the reference run's heading error is taken off: an error both runs share costs nothing
+    assert scoring.score_episode(RULE, "feedforward", _summary(7.0), _summary(7.0)).score == 1.0
+    assert scoring.score_episode(RULE, "feedforward", run, _summary(1.4)).score > ff.score
+    cases = {
+        "missing": (None, ref),
+        "rollover": (_summary(0.0, completed=False, failure="rollover"), ref),
+        "incomplete": (_summary(0.0, completed=False), ref),
+        "reference_stuck": (run, _summary(0.0, completed=False, failure="stuck")),
+        "reference_incomplete": (run, _summary(0.0, completed=False)),
+        "non_finite": (_summary(math.nan), ref),
+    }
+    for failure, (a, b) in cases.items():
+        for track in ("feedforward", "path_following"):
+            scored = scoring.score_episode(RULE, track, a, b)
+            assert scored.failure == failure and scored.heading_error_deg is None
+            assert scored.score == RULE.failure_score
+    assert scoring.score_episode(RULE, "feedforward", *cases["missing"][::-1]).failure == "missing"
+    # a run that completed keeps its cross-track error even when its reference failed
+    assert scoring.score_episode(RULE, "path_following", *cases["reference_stuck"]).rms_cross_track_m == 0.4
+
+
 def _fixture(seed: int = 0) -> tuple[dict[str, np.ndarray], list[str]]:
     rng = np.random.default_rng(seed)
     strata = [s for s in ("ramp", "rough", "step", "arc") for _ in range(10)]

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from zoe_env import interface
+from zoe_env.rollout import summarise
 
 __all__ = [
     "BASES",
@@ -410,9 +411,9 @@ class ScoreShaping:
 
     def _reference(
         self, corrections: list[NDArray[np.float32]]
-    ) -> tuple[list[float], list[float], float | None]:
+    ) -> tuple[list[float], list[float], dict[str, Any]]:
         """Drive the episode's reference run with ``corrections`` replayed (then none); return its
-        progress and heading error at each step and its final heading error (None: it failed)."""
+        progress and heading error at each step and its summary (``rollout.summarise``, as a dict)."""
         env, r = self.reference_env, self.residual
         obs, info = env.reset(seed=self._seed, options={"reference": True})
         r.start(obs)
@@ -428,9 +429,7 @@ class ScoreShaping:
             heading.append(float(info["heading_error"]))
             if terminated or truncated:
                 break
-        metrics = info["metrics"]
-        final = float(metrics["final_heading_error"]) if metrics["completed"] else None
-        return progress, heading, final
+        return progress, heading, summarise(self._seed, info["metrics"], 0.0, True, None).as_dict()
 
     def _reference_env(self, sim: Any) -> Any:
         import pickle
@@ -456,11 +455,11 @@ class ScoreShaping:
         ref = float(np.interp(float(info["progress"]), self._ref_progress, self._ref_heading))
         return float(info["heading_error"]) - ref
 
-    def _score(self, heading_error: float | None, rms: float | None) -> float:
+    def _score(self, heading_error: float, rms: float) -> float:
+        """Return the score of the episode were it to end here: the potential of a step's reward."""
         from zoe_env.leaderboard.scoring import episode_score
 
-        deg = None if heading_error is None else math.degrees(heading_error)
-        return episode_score(self.rule, self.track, deg, rms)
+        return episode_score(self.rule, self.track, math.degrees(heading_error), rms)
 
     def reward(self, correction: Any, info: dict[str, Any], done: bool) -> float:
         """Return the reward of the step that applied ``correction`` and returned ``info``."""
@@ -468,13 +467,11 @@ class ScoreShaping:
         self._xte_sq += float(info["cross_track_error"]) ** 2
         self._steps += 1
         if done and "metrics" in info:
-            metrics = info["metrics"]
-            _, _, ref_final = self._reference(self._corrections)
-            deviation = None
-            if metrics["completed"] and ref_final is not None:
-                deviation = abs(float(metrics["final_heading_error"]) - ref_final)
-            rms = None if deviation is None else float(metrics["rms_cross_track_error"])
-            phi = self._score(deviation, rms)
+            from zoe_env.leaderboard.scoring import score_episode
+
+            _, _, reference = self._reference(self._corrections)
+            run = summarise(self._seed, info["metrics"], 0.0, False, None).as_dict()
+            phi = score_episode(self.rule, self.track, run, reference).score
         else:
             phi = self._score(abs(self.deviation(info)), math.sqrt(self._xte_sq / self._steps))
         reward = self.POINTS * (phi - self.phi)

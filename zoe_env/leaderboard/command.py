@@ -456,12 +456,9 @@ def evaluate_main(args: argparse.Namespace) -> int:
         print(f"== {sub.name} on {stratum}, {track} ==")
         for case, seed in sorted(wanted, key=lambda x: x[1]):
             run, ref = by.get((case, seed, False)), by.get((case, seed, True))
-            e = None
-            if run and ref and run["completed"] and ref["completed"]:
-                e = abs(run["final_heading_error_deg"] - ref["final_heading_error_deg"])
-            s = scoring.episode_score(suite.rule, track, e, run["rms_cross_track_m"] if run else None)
+            scored = scoring.score_episode(suite.rule, track, run, ref)
+            e, s, failure = scored.heading_error_deg, scored.score, scored.failure
             scores.append(s)
-            failure = None if e is not None else (run or {}).get("failure") or (ref or {}).get("failure")
             shown = "-" if e is None else f"{e:.3f}"
             note = (f", {failure}" if failure else "") + (", a suite seed" if seed in own else "")
             print(f"  seed {seed} ({case}): |final heading error| {shown} deg, score {100 * s:.1f}{note}")

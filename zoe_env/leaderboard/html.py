@@ -13,7 +13,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from zoe_env.leaderboard.report import QUICK_BANNER, sandbox_line
+from zoe_env.leaderboard import report as reports
+from zoe_env.leaderboard.report import QUICK_BANNER, Column, sandbox_line
 
 __all__ = ["to_html", "write_html"]
 
@@ -39,29 +40,29 @@ def _num(value: Any, spec: str = ".1f") -> str:
     return f'<td data-value="{value!r}">{format(value, spec)}</td>'
 
 
-def _failures(counts: dict[str, int]) -> str:
-    return html.escape(", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "-")
+def _cell(column: Column, entry: dict[str, Any]) -> str:
+    """Return ``entry``'s cell of ``column``; a number's carries the report's value as ``data-value``."""
+    text = html.escape(reports.cell(column, entry))
+    value = entry[column.key]
+    if column.kind == "name":
+        return f'<td class="name">{text}</td>'
+    if column.kind == "ci":
+        return f'<td data-value="[{value[0]!r}, {value[1]!r}]">{text}</td>'
+    if column.kind == "number" and value is not None:
+        return f'<td data-value="{value!r}">{text}</td>'
+    return f"<td>{text}</td>"
 
 
 def _track(track: str, t: dict[str, Any], audit: list[dict[str, Any]], images: dict[str, str]) -> list[str]:
     out = [f'<h2 id="track-{track}">{html.escape(track)}</h2>']
     out.append(
-        f'<table id="rank-{track}"><thead><tr><th>rank</th><th>entry</th><th>score</th><th>95 % CI</th>'
-        "<th>completion</th><th>median |final heading error| (deg)</th><th>RMS cross-track (m)</th>"
-        "<th>max cross-track (m)</th><th>energy "
-        "(J/m)</th><th>smoothness</th><th>failures</th></tr></thead><tbody>"
+        f'<table id="rank-{track}"><thead><tr>'
+        + "".join(f"<th>{html.escape(c.title)}</th>" for c in reports.RANK_COLUMNS)
+        + "</tr></thead><tbody>"
     )
     for e in t["entries"]:
-        low, high = e["score_ci95"]
-        out.append(
-            f'<tr class="group-{e["rank_group"]}"><td data-value="{e["rank_group"]}">{e["rank_group"]}</td>'
-            f'<td class="name">{html.escape(e["entry"])}</td>{_num(e["score"])}'
-            f'<td data-value="[{low!r}, {high!r}]">[{low:.1f}, {high:.1f}]</td>{_num(e["completion"], ".0%")}'
-            f"{_num(e['median_abs_final_heading_error_deg'], '.3f')}"
-            f"{_num(e['rms_cross_track_error_m'], '.3f')}"
-            f"{_num(e['max_cross_track_error_m'], '.3f')}{_num(e['energy_per_metre_j'], '.0f')}"
-            f"{_num(e['action_smoothness'], '.4f')}<td>{_failures(e['failures'])}</td></tr>"
-        )
+        tds = "".join(_cell(c, e) for c in reports.RANK_COLUMNS)
+        out.append(f'<tr class="group-{e["rank_group"]}">{tds}</tr>')
     out.append("</tbody></table>")
     for name in t["partial"]:
         out.append(

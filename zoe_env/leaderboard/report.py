@@ -16,7 +16,7 @@ import math
 import os
 from collections import Counter, defaultdict
 from collections.abc import Sequence
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -95,17 +95,6 @@ def _episode_key(row: dict[str, Any]) -> tuple[str, str, int, bool]:
     return row["stratum"], row["case_name"], int(row["seed"]), bool(row["reference"])
 
 
-def _failure(run: dict[str, Any] | None, ref: dict[str, Any] | None) -> str | None:
-    """Return an episode's failure class: the run's, else its reference run's (prefixed), else None."""
-    if run is None or ref is None:
-        return "missing"
-    if not run["completed"]:
-        return run["failure"] or "incomplete"
-    if not ref["completed"]:
-        return f"reference_{ref['failure'] or 'incomplete'}"
-    return None
-
-
 def entry_track(
     suite: Suite,
     track: str,
@@ -118,6 +107,7 @@ def entry_track(
     by_key = {_episode_key(r): r for r in rows if r["track"] == seen_track}
     episodes = suite.episodes() if episodes is None else episodes
     heading: list[float | None] = []
+    scores: list[float] = []
     out: dict[str, list[Any]] = defaultdict(list)
     missing = 0
     for ep in episodes:
@@ -125,25 +115,18 @@ def entry_track(
             by_key.get((ep.stratum, ep.case, ep.seed, False)),
             by_key.get((ep.stratum, ep.case, ep.seed, True)),
         )
-        failure = _failure(run, ref)
-        missing += failure == "missing"
-        if failure is None:
-            assert run is not None and ref is not None
-            e: float | None = abs(run["final_heading_error_deg"] - ref["final_heading_error_deg"])
-        else:
-            e = None
-        heading.append(e)
-        out["failure"].append(failure)
-        out["rms_xte"].append(run["rms_cross_track_m"] if run and run["completed"] else None)
+        scored = scoring.score_episode(suite.rule, track, run, ref)
+        missing += scored.failure == "missing"
+        heading.append(scored.heading_error_deg)
+        scores.append(scored.score)
+        out["failure"].append(scored.failure)
+        out["rms_xte"].append(scored.rms_cross_track_m)
         out["max_xte"].append(run["max_cross_track_m"] if run and run["completed"] else None)
         out["time"].append(run["time_s"] if run and run["completed"] else None)
         out["energy"].append(run["energy_per_metre_j"] if run and run["completed"] else None)
         out["smooth"].append(run["action_smoothness"] if run and run["completed"] else None)
     if missing:
         return None
-    scores = [
-        scoring.episode_score(suite.rule, track, e, x) for e, x in zip(heading, out["rms_xte"], strict=True)
-    ]
     return {"heading": heading, "scores": np.asarray(scores), **out}
 
 
@@ -379,6 +362,50 @@ def smoke(report: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+@dataclass(frozen=True)
+class Column:
+    """One column of a track's ranked table, in every format (text, Markdown, HTML).
+
+    ``key`` is the field of a report's entry; ``kind`` says how it is shown: ``"number"``
+    (``spec``, "-" for None), ``"name"`` (as it is), ``"ci"`` (a [low, high] pair in ``spec``),
+    ``"failures"`` (a count per failure class).
+    """
+
+    title: str
+    key: str
+    spec: str = ""
+    kind: str = "number"
+
+
+# The ranked table's columns, in order: every renderer shows these and only these, so adding a
+# column to the leaderboard is one line here (tests/test_leaderboard.py compares the formats).
+RANK_COLUMNS: tuple[Column, ...] = (
+    Column("rank", "rank_group", "d"),
+    Column("entry", "entry", kind="name"),
+    Column("score", "score", ".1f"),
+    Column("95 % CI", "score_ci95", ".1f", kind="ci"),
+    Column("completion", "completion", ".0%"),
+    Column("median |final heading error| (deg)", "median_abs_final_heading_error_deg", ".3f"),
+    Column("RMS cross-track (m)", "rms_cross_track_error_m", ".3f"),
+    Column("max cross-track (m)", "max_cross_track_error_m", ".3f"),
+    Column("energy (J/m)", "energy_per_metre_j", ".0f"),
+    Column("smoothness", "action_smoothness", ".4f"),
+    Column("failures", "failures", kind="failures"),
+)
+
+
+def cell(column: Column, entry: dict[str, Any]) -> str:
+    """Return ``entry``'s value of ``column`` as text (every format's cell, before its escaping)."""
+    value = entry[column.key]
+    if column.kind == "name":
+        return str(value)
+    if column.kind == "ci":
+        return f"[{format(value[0], column.spec)}, {format(value[1], column.spec)}]"
+    if column.kind == "failures":
+        return _failures(value)
+    return _fmt(value, column.spec)
+
+
 def _fmt(value: float | None, spec: str) -> str:
     return (
         "-"
@@ -435,21 +462,17 @@ def to_table(report: dict[str, Any]) -> str:
     for track, t in report["tracks"].items():
         entries = t["entries"]
         wide = max([12, *(len(e["entry"]) for e in entries)])
-        lines += [
-            "",
-            f"== {track} ==",
-            f"{'rank':>4}  {'entry':<{wide}} {'score':>6} {'95 % CI':>14} {'done':>5} {'median |e| deg':>14} "
-            f"{'RMS xte m':>9} {'J/m':>6} {'smooth':>7}  failures",
-        ]
-        for e in entries:
-            low, high = e["score_ci95"]
-            lines.append(
-                f"{e['rank_group']:>4}  {e['entry']:<{wide}} {e['score']:6.1f} "
-                f"{f'[{low:.1f}, {high:.1f}]':>14} "
-                f"{100 * e['completion']:4.0f}% {_fmt(e['median_abs_final_heading_error_deg'], '14.3f')} "
-                f"{_fmt(e['rms_cross_track_error_m'], '9.3f')} {_fmt(e['energy_per_metre_j'], '6.0f')} "
-                f"{_fmt(e['action_smoothness'], '7.4f')}  {_failures(e['failures'])}"
-            )
+        table = [[cell(c, e) for c in RANK_COLUMNS] for e in entries]
+        widths = [max([len(c.title), *(len(row[i]) for row in table)]) for i, c in enumerate(RANK_COLUMNS)]
+
+        def line(values: Sequence[str], widths: Sequence[int] = widths) -> str:
+            return "  ".join(
+                v.ljust(w) if c.kind in ("name", "failures") else v.rjust(w)
+                for v, w, c in zip(values, widths, RANK_COLUMNS, strict=True)
+            ).rstrip()
+
+        lines += ["", f"== {track} ==", line([c.title for c in RANK_COLUMNS])]
+        lines += [line(row) for row in table]
         for name in t["partial"]:
             lines.append(f"   -  {name:<{wide}} (partial: not every episode is stored; not ranked)")
         if t["min_detectable_difference"] is not None:
@@ -530,17 +553,10 @@ def to_markdown(report: dict[str, Any], tracks: Sequence[str] | None = None, det
             "",
             f"**{track}**",
             "",
-            "| rank | entry | score [95 % CI] | completion | median \\|final heading error\\| (deg) | RMS "
-            "cross-track (m) | failures |",
-            "|---:|---|---:|---:|---:|---:|---|",
+            "| " + " | ".join(_md(c.title) for c in RANK_COLUMNS) + " |",
+            "|" + "".join("---|" if c.kind in ("name", "failures") else "---:|" for c in RANK_COLUMNS),
         ]
-        for e in entries:
-            low, high = e["score_ci95"]
-            out.append(
-                f"| {e['rank_group']} | {e['entry']} | {e['score']:.1f} [{low:.1f}, {high:.1f}] | "
-                f"{100 * e['completion']:.0f} % | {_fmt(e['median_abs_final_heading_error_deg'], '.3f')} | "
-                f"{_fmt(e['rms_cross_track_error_m'], '.3f')} | {_failures(e['failures'])} |"
-            )
+        out += ["| " + " | ".join(_md(cell(c, e)) for c in RANK_COLUMNS) + " |" for e in entries]
         if t["min_detectable_difference"] is not None:
             out += [
                 "",
@@ -553,6 +569,11 @@ def to_markdown(report: dict[str, Any], tracks: Sequence[str] | None = None, det
     if detail:
         out += _markdown_integrity(report)
     return "\n".join(out) + "\n"
+
+
+def _md(text: str) -> str:
+    """Return ``text`` as a Markdown table cell: its pipes escaped."""
+    return text.replace("|", "\\|")
 
 
 def _markdown_cells(entries: list[dict[str, Any]], pairs: list[dict[str, Any]]) -> list[str]:

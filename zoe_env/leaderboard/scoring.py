@@ -24,6 +24,7 @@ __all__ = [
     "AUDIT_ALPHA",
     "AuditTest",
     "Comparison",
+    "ScoredEpisode",
     "Scores",
     "audit_test",
     "compare",
@@ -34,6 +35,7 @@ __all__ = [
     "performance_profile",
     "probability_of_improvement",
     "resample_indices",
+    "score_episode",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -72,6 +74,45 @@ def episode_score(
     assert rms_cross_track_m is not None
     cross = log_score(rms_cross_track_m, rule.cross_track_floor_m, rule.cross_track_cap_m)
     return 0.5 * (heading + cross)
+
+
+@dataclass(frozen=True)
+class ScoredEpisode:
+    """One episode of a suite scored: its run paired with the same seed's reference run."""
+
+    failure: str | None  # None; "missing"; the run's failure; or "reference_" and the reference run's
+    heading_error_deg: float | None  # |the run's final heading error - the reference's|; None: a failure
+    rms_cross_track_m: float | None  # the run's, whenever it completed
+    score: float  # in [0, 1]: episode_score() of the two errors
+
+
+def score_episode(
+    rule: Rule, track: str, run: Mapping[str, Any] | None, reference: Mapping[str, Any] | None
+) -> ScoredEpisode:
+    """Pair a run with its reference run and score the episode on ``track``.
+
+    ``run`` and ``reference`` hold :class:`zoe_env.rollout.EpisodeSummary`'s names (a store row
+    does, and ``EpisodeSummary.as_dict()``): ``completed``, ``failure``,
+    ``final_heading_error_deg``, ``rms_cross_track_m``; None is a run that is missing. Every
+    score of the project (the board, ``zoe evaluate``, the training reward, the tuning and the
+    studies) is this function's.
+    """
+    if run is None or reference is None:
+        failure: str | None = "missing"
+    elif not run["completed"]:
+        failure = run["failure"] or "incomplete"
+    elif not reference["completed"]:
+        failure = f"reference_{reference['failure'] or 'incomplete'}"
+    else:
+        failure = None
+    rms = float(run["rms_cross_track_m"]) if run is not None and run["completed"] else None
+    error = None
+    if failure is None:
+        assert run is not None and reference is not None
+        error = abs(float(run["final_heading_error_deg"]) - float(reference["final_heading_error_deg"]))
+        if not math.isfinite(error):
+            error, failure = None, "non_finite"
+    return ScoredEpisode(failure, error, rms, episode_score(rule, track, error, rms))
 
 
 def resample_indices(strata: Sequence[int] | NDArray[Any], resamples: int, seed: int) -> NDArray[np.int64]:
