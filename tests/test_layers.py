@@ -3,78 +3,13 @@ module reaches for another's private names."""
 
 from __future__ import annotations
 
-import ast
 from graphlib import CycleError, TopologicalSorter
-from pathlib import Path
 
 import pytest
 
+from zoe_env.imports import import_graph
+
 pytestmark = pytest.mark.core  # reads source files only
-
-PACKAGE = Path(__file__).resolve().parents[1] / "zoe_env"
-
-
-def _modules(root: Path) -> dict[str, Path]:
-    out = {}
-    for path in sorted(root.rglob("*.py")):
-        parts = list(path.relative_to(root.parent).with_suffix("").parts)
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        out[".".join(parts)] = path
-    return out
-
-
-def _from_target(module: str, path: Path, node: ast.ImportFrom) -> str:
-    if not node.level:
-        return node.module or ""
-    base = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
-    base = base[: len(base) - (node.level - 1)]
-    return ".".join([*base, *([node.module] if node.module else [])])
-
-
-def import_graph(root: Path = PACKAGE) -> tuple[dict[str, set[str]], list[str]]:
-    """Return each module's imports of the package's modules, and every use of another module's
-    private name (``from m import _x`` or ``m._x``, dunders aside), as "where: what"."""
-    modules = _modules(root)
-    package = root.name
-    edges: dict[str, set[str]] = {m: set() for m in modules}
-    private: list[str] = []
-    for module, path in modules.items():
-        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-        aliases: dict[str, str] = {}  # a local name bound to one of the package's modules
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Import):
-                for alias in node.names:
-                    if alias.name.split(".")[0] == package:
-                        target = alias.name if alias.name in modules else alias.name.rsplit(".", 1)[0]
-                        edges[module].add(target)
-                        aliases[alias.asname or alias.name] = alias.name
-            elif isinstance(node, ast.ImportFrom):
-                source = _from_target(module, path, node)
-                if source.split(".")[0] != package:
-                    continue
-                for alias in node.names:
-                    full = f"{source}.{alias.name}"
-                    if full in modules:
-                        edges[module].add(full)
-                        aliases[alias.asname or alias.name] = full
-                        continue
-                    edges[module].add(source)
-                    if alias.name.startswith("_") and not alias.name.startswith("__") and source != module:
-                        private.append(f"{module}:{node.lineno}: from {source} import {alias.name}")
-        for node in ast.walk(tree):
-            if (
-                isinstance(node, ast.Attribute)
-                and isinstance(node.value, ast.Name)
-                and node.value.id in aliases
-                and node.attr.startswith("_")
-                and not node.attr.startswith("__")
-                and f"{aliases[node.value.id]}.{node.attr}" not in modules
-                and aliases[node.value.id] != module
-            ):
-                private.append(f"{module}:{node.lineno}: {aliases[node.value.id]}.{node.attr}")
-        edges[module].discard(module)
-    return edges, private
 
 
 def test_the_package_imports_form_no_cycle():
@@ -116,3 +51,49 @@ def test_the_checker_finds_a_cycle_and_a_private_import_when_there_is_one(tmp_pa
         "zoe_env.c:1: from zoe_env.sub.b import _secret",
         "zoe_env.sub.b:3: zoe_env.a._hidden",
     ]
+
+
+def test_the_results_hash_covers_what_an_episode_reaches_and_not_the_reports():
+    from zoe_env.leaderboard.submission import result_modules
+
+    edges, _ = import_graph()
+    modules = set(result_modules())
+    assert {
+        "zoe_env",  # the env ids and their presets
+        "zoe_env.sim",
+        "zoe_env.sensors",
+        "zoe_env.task",
+        "zoe_env.controllers",  # through the baselines, which the package never imports
+        "zoe_env.sb3_policies",  # through a saved agent's pickled classes
+        "zoe_env.residual",
+        "zoe_env.leaderboard.policy_host",
+    } <= modules
+    assert not modules & {
+        "zoe_env.cli",
+        "zoe_env.docs",
+        "zoe_env.foxglove_view",
+        "zoe_env.leaderboard.report",
+        "zoe_env.leaderboard.html",
+        "zoe_env.hardware.protocol",
+        "zoe_env.hardware.env",
+    }
+    assert all(edges[m] <= modules for m in modules)  # closed: whatever a result module imports is one
+
+
+def test_a_module_imported_only_inside_a_function_is_reached(tmp_path):
+    from zoe_env.imports import imported_modules, reachable
+
+    fake = tmp_path / "zoe_env"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("")
+    (fake / "runner.py").write_text("import zoe_env.task\n")
+    (fake / "task.py").write_text("def step():\n    from zoe_env import deep\n")
+    (fake / "deep.py").write_text("")
+    (fake / "report.py").write_text("from zoe_env import runner\n")
+    edges, _ = import_graph(fake)
+    assert reachable(edges, ["zoe_env.runner"]) == {"zoe_env.runner", "zoe_env.task", "zoe_env.deep"}
+    outside = tmp_path / "baseline.py"
+    outside.write_text("import numpy\nfrom zoe_env.deep import thing\nimport zoe_env.report as r\n")
+    assert imported_modules(outside, fake) == {"zoe_env.deep", "zoe_env.report"}
+    with pytest.raises(ValueError, match="not a module of the package"):
+        reachable(edges, ["zoe_env.missing"])

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import functools
 import hashlib
 import importlib.util
 import json
@@ -43,9 +44,15 @@ import numpy as np
 
 from zoe_env.residual import NORMALIZATION_FILE
 
-__all__ = ["PolicyFailure", "PolicyProcess", "Submission", "package_hash", "parse_submission"]
+__all__ = [
+    "PolicyFailure",
+    "PolicyProcess",
+    "Submission",
+    "package_hash",
+    "parse_submission",
+    "result_modules",
+]
 
-_PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 TRACK_NAMES = ("feedforward", "path_following")
 
 
@@ -79,37 +86,36 @@ class Submission:
         return tuple(t for t in suite_tracks if t in self.tracks)
 
 
-# The code an episode's numbers depend on: the simulation, the sensing, the task, the baselines'
-# controllers, the episode runner and how a policy sees its observation. Editing anything else
-# (the scoring rule's code, reports, the CLI, the hardware link) keeps results.
-_RESULT_MODULES = (
-    "geometry.py",
-    "kinematics.py",
-    "terrain.py",
-    "interface.py",
-    "sensors.py",
-    "config.py",
-    "sim.py",
-    "task.py",
-    "env.py",
-    "controllers.py",
-    "assets.py",
-    "rollout.py",
-    "leaderboard/runner.py",
-    "residual.py",
-    "sb3_policies.py",
-    "leaderboard/submission.py",
-)
+# What an episode's numbers depend on, read from the package's import graph: every module the
+# episode runner imports (transitively, the simulation, sensing, task, policy host and residual
+# among them), every module a shipped baseline imports, and the module of the classes a saved
+# residual agent is unpickled into (SB3 loads them by path, no import names them).
+_RESULT_ROOTS = ("zoe_env.leaderboard.runner", "zoe_env.sb3_policies")
+
+
+@functools.cache
+def result_modules() -> tuple[str, ...]:
+    """Return the package's modules whose code decides an episode's numbers (:func:`package_hash`)."""
+    from zoe_env import imports
+    from zoe_env.leaderboard.entries import baselines_dir
+
+    edges, _ = imports.import_graph()
+    roots = set(_RESULT_ROOTS)
+    for path in sorted(baselines_dir().glob("*.py")):
+        roots |= imports.imported_modules(path)
+    return tuple(sorted(imports.reachable(edges, roots)))
 
 
 def package_hash() -> str:
-    """Return a hash of the zoe_env code and model that decide the results."""
-    h = hashlib.sha256()
-    for name in _RESULT_MODULES:
-        h.update(name.encode())
-        h.update((_PACKAGE_ROOT / name).read_bytes())
-    from zoe_env import assets
+    """Return a hash of the zoe_env code and model that decide the results: :func:`result_modules`
+    and the MJCF files. Editing any other module (the reports, the CLI, the hardware link) keeps it."""
+    from zoe_env import assets, imports
 
+    files = imports.module_files()
+    h = hashlib.sha256()
+    for name in result_modules():
+        h.update(name.encode())
+        h.update(files[name].read_bytes())
     for xml in sorted(assets.model_dir().glob("*.xml")):
         h.update(xml.name.encode())
         h.update(xml.read_bytes())
