@@ -55,12 +55,14 @@ def seed_spread(
     """
     from rliable import metrics
 
+    from zoe_env.leaderboard.scoring import mean_over_strata
+
     runs = list(per_seed)
     matrix = np.stack([per_seed[r] for r in runs])  # seeds x episodes
     codes, strata = _strata(labels)
 
-    def score(m: np.ndarray) -> float:
-        return float(100.0 * np.mean([m[:, cols].mean() for cols in strata]))
+    def score(m: np.ndarray) -> float:  # every seed weighs the same in each stratum's mean
+        return float(mean_over_strata(m.mean(axis=0), codes))
 
     rng = np.random.default_rng(seed)
     boot = np.empty(resamples)
@@ -69,7 +71,7 @@ def seed_spread(
         cols = np.concatenate([rng.choice(c, c.size) for c in strata])
         sample = matrix[rows][:, cols]
         relabel = codes[cols]
-        boot[i] = 100.0 * np.mean([sample[:, relabel == c].mean() for c in range(len(strata))])
+        boot[i] = mean_over_strata(sample.mean(axis=0), relabel)
     per_run = {r: score(matrix[[i]]) for i, r in enumerate(runs)}
     return {
         "per_seed": per_run,
@@ -231,11 +233,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         out["ablations"][ref.name] = {
             "track": track,
             "base": base,
-            "base_score": float(100.0 * _stratum_mean(base_scores, labels)),
-            "ref_score": float(100.0 * _stratum_mean(ref_scores, labels)),
+            "base_score": float(scoring.mean_over_strata(base_scores, labels)),
+            "ref_score": float(scoring.mean_over_strata(ref_scores, labels)),
             "runs": {
                 r.name: {
-                    "score": float(100.0 * _stratum_mean(entry_scores(r.name, track), labels)),
+                    "score": float(scoring.mean_over_strata(entry_scores(r.name, track), labels)),
                     "vs_ref": paired(r.name, entry_scores(r.name, track), ref.name, ref_scores),
                     "vs_base": paired(r.name, entry_scores(r.name, track), base, base_scores),
                 }
@@ -283,12 +285,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.markdown:
         Path(args.markdown).write_text(text + "\n", encoding="utf-8")
     return out
-
-
-def _stratum_mean(scores: np.ndarray, labels: list[str]) -> float:
-    """Return the mean over strata of each stratum's mean score (the suite's rule)."""
-    lab = np.asarray(labels)
-    return float(np.mean([scores[lab == st].mean() for st in dict.fromkeys(labels)]))
 
 
 def _diff(d: dict[str, Any]) -> str:

@@ -71,7 +71,7 @@ def score_one(job: tuple[str, tuple[str, str, dict[str, Any], int]]) -> dict[str
     name, (stratum, env_id, kwargs, seed) = job
     module = load_baseline("kinematic_3d")
     env = gym.make(env_id, track=TRACK, sensing=SENSING[name], **kwargs)
-    policy = module.make_policy(env.observation_space, env.action_space)
+    policy = module.make_policy(env.observation_space, env.action_space, control_period=env.unwrapped.dt)
     run = run_episode(env, policy, seed)
     ref = run_episode(env, policy, seed, reference=True)
     env.close()

@@ -15,6 +15,7 @@ import numpy as np
 
 from zoe_env import interface
 from zoe_env.controllers import Kinematic3D
+from zoe_env.interface import CONTROL_PERIOD
 from zoe_env.residual import TURN_PATTERN, TerrainGate, combine
 
 TRACKS = ("path_following",)  # it steers by the heading error
@@ -29,7 +30,7 @@ _TURN = np.array(TURN_PATTERN, dtype=np.float32)
 class HeadingLoop:
     """Kinematic3D plus ``GAIN`` x heading error as a turn, while the terrain gate is open."""
 
-    def __init__(self, dt: float = 0.05) -> None:
+    def __init__(self, dt: float = CONTROL_PERIOD) -> None:
         self.base = Kinematic3D(dt=dt)
         self.gate = TerrainGate(GATE, RELEASE, dt, "path_following")
 
@@ -47,6 +48,8 @@ class HeadingLoop:
         return combine(base, np.float32(SCALE) * u * _TURN, "turn"), None
 
 
-def make_policy(observation_space: Any, action_space: Any) -> HeadingLoop:
-    """Return the gated heading loop at the envs' 20 Hz control rate."""
-    return HeadingLoop(dt=0.05)
+def make_policy(
+    observation_space: Any, action_space: Any, control_period: float = CONTROL_PERIOD
+) -> HeadingLoop:
+    """Return the gated heading loop called every ``control_period`` s."""
+    return HeadingLoop(dt=control_period)

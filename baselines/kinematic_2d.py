@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from zoe_env.controllers import Kinematic2D
+from zoe_env.interface import CONTROL_PERIOD
 
 # It reads the command, steer, roll, pitch and wheel rates alone: its path-following episodes are
 # its feedforward ones, run once and scored on both tracks.
 FEEDFORWARD_FIELDS_ONLY = True
 
 
-def make_policy(observation_space, action_space):
-    """Return the 2-D controller at the envs' 20 Hz control rate (roll compensation off)."""
-    return Kinematic2D(dt=0.05)
+def make_policy(observation_space, action_space, control_period=CONTROL_PERIOD):
+    """Return the 2-D controller called every ``control_period`` s (roll compensation off)."""
+    return Kinematic2D(dt=control_period)

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from zoe_env.controllers import Kinematic3D
+from zoe_env.interface import CONTROL_PERIOD
 
 FEEDFORWARD_FIELDS_ONLY = True  # it reads no heading or cross-track error
 
 
-def make_policy(observation_space, action_space):
-    """Return the 3-D controller (θ̃comp and s_comp on) at the envs' 20 Hz control rate."""
-    return Kinematic3D(dt=0.05)
+def make_policy(observation_space, action_space, control_period=CONTROL_PERIOD):
+    """Return the 3-D controller (θ̃comp and s_comp on) called every ``control_period`` s."""
+    return Kinematic3D(dt=control_period)

@@ -7,11 +7,12 @@ Its look-ahead was chosen on tuning seeds by ``baselines/tune.py``: the table is
 from __future__ import annotations
 
 from zoe_env.controllers import PurePursuit
+from zoe_env.interface import CONTROL_PERIOD
 
 TRACKS = ("path_following",)  # it steers by the heading and cross-track errors
 LOOKAHEAD = 3.0  # m, the best of its tuning table
 
 
-def make_policy(observation_space, action_space):
-    """Return pure pursuit at the tuned look-ahead, on the 3-D controller, at 20 Hz."""
-    return PurePursuit(dt=0.05, lookahead=LOOKAHEAD)
+def make_policy(observation_space, action_space, control_period=CONTROL_PERIOD):
+    """Return pure pursuit at the tuned look-ahead on the 3-D controller, every ``control_period`` s."""
+    return PurePursuit(dt=control_period, lookahead=LOOKAHEAD)

@@ -7,11 +7,12 @@ Its gain was chosen on tuning seeds by ``baselines/tune.py``: the table is in
 from __future__ import annotations
 
 from zoe_env.controllers import Stanley
+from zoe_env.interface import CONTROL_PERIOD
 
 TRACKS = ("path_following",)  # it steers by the heading and cross-track errors
 GAIN = 0.05  # 1/s, the best of its tuning table
 
 
-def make_policy(observation_space, action_space):
-    """Return the Stanley law at the tuned gain, on the 3-D controller, at 20 Hz."""
-    return Stanley(dt=0.05, gain=GAIN)
+def make_policy(observation_space, action_space, control_period=CONTROL_PERIOD):
+    """Return the Stanley law at the tuned gain on the 3-D controller, every ``control_period`` s."""
+    return Stanley(dt=control_period, gain=GAIN)

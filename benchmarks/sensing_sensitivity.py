@@ -67,7 +67,8 @@ def _episode(
 
     controller, track, sensing, env_id, kwargs, seed = task
     env = gym.make(env_id, **{**kwargs, "track": track, "sensing": sensing}).unwrapped
-    policy = load_baseline(controller).make_policy(env.observation_space, env.action_space)
+    module = load_baseline(controller)
+    policy = module.make_policy(env.observation_space, env.action_space, control_period=env.dt)
     run = run_episode(env, policy, seed)
     ref = run_episode(env, policy, seed, reference=True)
     scored = scoring.score_episode(load_suite().rule, track, run.as_dict(), ref.as_dict())

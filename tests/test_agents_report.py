@@ -7,6 +7,7 @@ import pytest
 from rliable import metrics
 
 from agents import evaluate_agents as ev
+from zoe_env.leaderboard.scoring import mean_over_strata
 
 pytestmark = pytest.mark.core
 
@@ -16,7 +17,7 @@ LABELS = ["ramp"] * 2 + ["rough"] * 4
 
 def test_a_seed_scores_by_the_suites_rule_with_strata_weighed_equally() -> None:
     scores = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
-    assert ev._stratum_mean(scores, LABELS) == pytest.approx(0.5)  # not 2/6
+    assert mean_over_strata(scores, LABELS) == pytest.approx(50.0)  # not 100 x 2/6
     out = ev.seed_spread({"s1": scores}, LABELS, resamples=50)
     assert out["per_seed"]["s1"] == pytest.approx(50.0)
 
@@ -25,7 +26,8 @@ def test_spread_mean_and_iqm_over_seeds() -> None:
     rng = np.random.default_rng(3)
     per_seed = {f"s{i}": rng.uniform(0, 1, len(LABELS)) for i in range(3)}
     out = ev.seed_spread(per_seed, LABELS, resamples=400)
-    by_hand = {k: 100 * ev._stratum_mean(v, LABELS) for k, v in per_seed.items()}
+    lab = np.asarray(LABELS)
+    by_hand = {k: 100 * np.mean([v[lab == st].mean() for st in set(LABELS)]) for k, v in per_seed.items()}
     assert out["per_seed"] == pytest.approx(by_hand)
     assert out["mean"] == pytest.approx(np.mean(list(by_hand.values())))
     assert out["spread"] == pytest.approx([min(by_hand.values()), max(by_hand.values())])
@@ -84,7 +86,7 @@ def test_a_parts_effect_is_the_mean_over_seeds_of_each_pairs_difference() -> Non
     pairs = {f"s{i}": (rng.uniform(0, 1, len(LABELS)), rng.uniform(0, 1, len(LABELS))) for i in range(3)}
     out = ev.part_effect(pairs, LABELS, resamples=400)
     by_hand = {
-        k: 100 * (ev._stratum_mean(run, LABELS) - ev._stratum_mean(ref, LABELS))
+        k: float(mean_over_strata(run, LABELS) - mean_over_strata(ref, LABELS))
         for k, (ref, run) in pairs.items()
     }
     assert out["per_seed"] == pytest.approx(by_hand)

@@ -289,7 +289,7 @@ def test_scoring_twice_gives_identical_numbers_and_the_report_has_its_shape(tmp_
         "ci95",
         "mean_abs_final_heading_error_deg",
         "median_abs_final_heading_error_deg",
-        "rms_cross_track_error_m",
+        "rms_cross_track_m",
         "failures",
     } <= set(cell) and cell["n"] == 3
     assert all({"a", "b", "diff", "ci95", "poi"} <= set(p) for p in pf["pairs"]) and len(pf["pairs"]) == 3
@@ -627,3 +627,56 @@ def test_the_main_job_runs_each_audit_episode_once_and_pairs_the_references_on_e
     }
     k3d = next(s for s in subs if s.name == "kinematic_3d")
     assert k3d.run_tracks(("path_following",)) == ("feedforward",)
+
+
+def _period_of(policy) -> float:
+    return float(policy.dt if hasattr(policy, "dt") else policy.base.dt)
+
+
+def test_the_control_period_reaches_every_baseline_and_a_policy_that_cannot_take_it_is_refused(tmp_path):
+    import gymnasium as gym
+
+    from zoe_env.drive import make_policy
+    from zoe_env.interface import CONTROL_PERIOD, TRACKS
+    from zoe_env.leaderboard.policy_host import load_policy
+    from zoe_env.residual import Residual as ResidualDriver
+    from zoe_env.residual import ResidualConfig, make_base
+
+    for path in sorted(baselines_dir().glob("*.py")):
+        sub = parse_submission(str(path)) if path.stem != "tune" else None
+        if sub is None:
+            continue
+        for period in (CONTROL_PERIOD, 0.1, 0.02):
+            assert _period_of(load_policy(sub.spec, sub.tracks[0], period)) == period, path.name
+    assert _period_of(make_base("kinematic_3d", "feedforward", 0.1)) == 0.1
+    assert ResidualDriver(ResidualConfig(track="feedforward"), 0.1).base.dt == 0.1
+    # `zoe run` on an env at 10 Hz drives its entries at 10 Hz
+    env = gym.make("ZoeRough-v1", track="feedforward", episode={"control_rate": 10.0})
+    assert env.unwrapped.dt == 0.1 and _period_of(make_policy("kinematic_3d_s_only", env.unwrapped)) == 0.1
+    env.close()
+    # a make_policy without the argument assumes the default period and is refused at any other
+    old = tmp_path / "old_style.py"
+    old.write_text(
+        "import numpy as np\nclass P:\n    def predict(self, obs, state=None, episode_start=None, "
+        "deterministic=True):\n        return np.zeros(4, dtype=np.float32), None\n"
+        "def make_policy(observation_space, action_space):\n    return P()\n"
+    )
+    assert load_policy(str(old), TRACKS[0]).predict(None)[0].shape == (4,)
+    with pytest.raises(
+        ValueError, match="takes no control_period, so it assumes 20 Hz, but this env runs at 10 Hz"
+    ):
+        load_policy(str(old), TRACKS[0], 0.1)
+    # the same through the sandboxed policy process the board runs
+    from zoe_env.interface import observation_space
+
+    n_obs = observation_space("feedforward").shape[0]
+    for period, refused in ((0.1, True), (CONTROL_PERIOD, False)):
+        proc = PolicyProcess(str(old), "feedforward", files=(str(old),), control_period=period)
+        try:
+            if refused:
+                with pytest.raises(PolicyFailure, match="takes no control_period"):
+                    proc.act(np.zeros(n_obs), True)
+            else:
+                assert proc.act(np.zeros(n_obs), True).shape == (4,)
+        finally:
+            proc.close()

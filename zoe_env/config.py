@@ -19,7 +19,7 @@ import numpy as np
 
 from zoe_env import terrain as terrain_mod
 from zoe_env.geometry import ZOE
-from zoe_env.interface import DEFAULT_TRACK, check_track
+from zoe_env.interface import CONTROL_RATE, DEFAULT_TRACK, check_track
 from zoe_env.sensors import SensingConfig, sensing_config
 from zoe_env.task import RewardWeights
 
@@ -164,7 +164,7 @@ class EpisodeConfig:
 
     length: float = 20.0  # m along the path before the episode ends (truncated, completed)
     max_time: float | None = None  # s before it ends as "timeout"; None: 2 x length / |speed| + 10 s
-    control_rate: float = 20.0  # control steps per second (physics runs at 500 Hz)
+    control_rate: float = CONTROL_RATE  # control steps per second (physics runs at 500 Hz)
     stuck_time: float = 15.0  # s without stuck_distance of progress: "stuck"
     stuck_distance: float = 0.1  # m
     reward: RewardWeights = field(default_factory=RewardWeights)

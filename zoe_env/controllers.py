@@ -33,7 +33,6 @@ from zoe_env.kinematics import roll_inferred_height
 __all__ = ["HeadingPI", "Kinematic2D", "Kinematic3D", "PurePursuit", "Stanley"]
 
 FloatArray = NDArray[np.float64]
-DEFAULT_CONTROL_DT = 0.05  # s: the envs' default 20 Hz control rate
 
 
 @dataclass
@@ -55,7 +54,7 @@ class _Base:
     geometry: RoverGeometry = ZOE
     kp: float | None = None
     accel_limit: float | None = RIM_ACCEL_LIMIT  # m/s² per wheel; None: no limit
-    dt: float = DEFAULT_CONTROL_DT  # s, the env's control period (env.unwrapped.dt)
+    dt: float = interface.CONTROL_PERIOD  # s, the env's control period (env.unwrapped.dt)
     _states: list[_State] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:

@@ -67,7 +67,7 @@ def make_policy(spec: str, env: object) -> object:
     from zoe_env.leaderboard.submission import parse_submission
 
     sub = parse_submission(entry_spec(spec))  # a clear ValueError for anything else
-    return load_policy(sub.spec, getattr(env, "track", "path_following"))
+    return load_policy(sub.spec, getattr(env, "track", "path_following"), float(env.dt))  # type: ignore[attr-defined]
 
 
 class _ZeroPolicy:

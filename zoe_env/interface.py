@@ -36,6 +36,8 @@ from zoe_env.geometry import ZOE, RoverGeometry
 from zoe_env.kinematics import wrap_angle
 
 __all__ = [
+    "CONTROL_PERIOD",
+    "CONTROL_RATE",
     "DEFAULT_TRACK",
     "OBS_FIELDS",
     "OBS_SIZE",
@@ -60,6 +62,10 @@ FloatArray = NDArray[np.float64]
 Track = Literal["feedforward", "path_following"]
 TRACKS: tuple[Track, ...] = ("feedforward", "path_following")
 DEFAULT_TRACK: Track = "path_following"
+# The default control rate: a policy is called once a control period (an env's own is its
+# episode.control_rate; env.unwrapped.dt). Assumed, not from the paper.
+CONTROL_RATE = 20.0  # Hz
+CONTROL_PERIOD = 1.0 / CONTROL_RATE  # s
 _BOTH = TRACKS
 _PF: tuple[Track, ...] = ("path_following",)
 

@@ -216,15 +216,18 @@ def combine(base: Any, wheels: Any, mode: str) -> NDArray[np.float32]:
     return out
 
 
-def make_base(name: str, track: str) -> Any:
-    """Return the named baseline's policy for ``track`` (its tuned gains, from ``baselines/``)."""
+def make_base(name: str, track: str, control_period: float = interface.CONTROL_PERIOD) -> Any:
+    """Return the named baseline's policy for ``track`` and ``control_period`` (s) (its tuned gains,
+    from ``baselines/``)."""
     from zoe_env.leaderboard.entries import load_baseline
 
     module = load_baseline(name)
     tracks = getattr(module, "TRACKS", interface.TRACKS)
     if track not in tracks:
         raise ValueError(f"the {name} baseline runs on {tracks}, not on the {track} track")
-    return module.make_policy(interface.observation_space(track), interface.action_space())
+    return module.make_policy(
+        interface.observation_space(track), interface.action_space(), control_period=control_period
+    )
 
 
 class TerrainGate:
@@ -267,9 +270,9 @@ class Residual:
     A zero correction (or a shut gate) gives the base action itself, bit for bit.
     """
 
-    def __init__(self, config: ResidualConfig, dt: float = 0.05) -> None:
+    def __init__(self, config: ResidualConfig, dt: float = interface.CONTROL_PERIOD) -> None:
         self.config = config
-        self.base = make_base(config.base, config.track)
+        self.base = make_base(config.base, config.track, dt)
         self.gate = (
             TerrainGate(
                 config.gate,
@@ -503,13 +506,13 @@ class ResidualAction(
         self.config = ResidualConfig.from_dict({**config, "track": track}, "ResidualAction")
         if self.config.reward == "score":
             simulated(env)  # raises unless the episodes are simulated: it runs their reference runs
-        self.residual = Residual(self.config, float(getattr(env.unwrapped, "dt", 0.05)))
+        self.residual = Residual(self.config, float(getattr(env.unwrapped, "dt", interface.CONTROL_PERIOD)))
         inner = env.observation_space
         assert isinstance(inner, gym.spaces.Box)
         self.observation_space = self.residual.observation_space(inner)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.config.action_size,), dtype=np.float32)
         self.shaping = (
-            ScoreShaping(env, self.config, float(getattr(env.unwrapped, "dt", 0.05)))
+            ScoreShaping(env, self.config, float(getattr(env.unwrapped, "dt", interface.CONTROL_PERIOD)))
             if self.config.reward == "score"
             else None
         )
@@ -718,7 +721,9 @@ class ResidualPolicy:
     :class:`Residual` as training did.
     """
 
-    def __init__(self, config: ResidualConfig, model: Any, stats: Any = None, dt: float = 0.05) -> None:
+    def __init__(
+        self, config: ResidualConfig, model: Any, stats: Any = None, dt: float = interface.CONTROL_PERIOD
+    ) -> None:
         self.config, self.model, self.stats = config, model, stats
         self.residual = Residual(config, dt)
         # zeros in the truth's place, of the size the model was trained with (its actor ignores them)
@@ -728,7 +733,7 @@ class ResidualPolicy:
             self._no_truth = np.zeros(int(np.prod(space[TRUTH_KEY].shape or (len(TRUTH_FIELDS),))))
 
     @classmethod
-    def load(cls, folder: str | Path, dt: float = 0.05) -> ResidualPolicy:
+    def load(cls, folder: str | Path, dt: float = interface.CONTROL_PERIOD) -> ResidualPolicy:
         """Return the agent in ``folder`` (``residual.toml``, ``model.zip``, ``vecnormalize.pkl``)."""
         import pickle
 

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from zoe_env import assets, terrain
 from zoe_env.config import RandomisationConfig
 from zoe_env.geometry import ZOE, RoverGeometry
-from zoe_env.interface import RoverState
+from zoe_env.interface import CONTROL_RATE, RoverState
 from zoe_env.sensors import RawReading, SensingConfig, SensorModel
 from zoe_env.task import BackendFault, Reading, Truth
 from zoe_env.terrain import FlatConfig, Heightfield, TerrainConfig, VariedTerrain
@@ -83,7 +83,7 @@ class ZoeSim:
     def __init__(
         self,
         terrain: TerrainConfig,
-        control_rate: float = 20.0,
+        control_rate: float = CONTROL_RATE,
         geometry: RoverGeometry = ZOE,
         model_edit: Callable[[mujoco.MjSpec], None] | None = None,
     ) -> None:
@@ -482,7 +482,7 @@ class SimBackend:
         terrain_config: TerrainConfig | VariedTerrain,
         sensing: SensingConfig,
         randomisation: RandomisationConfig,
-        control_rate: float = 20.0,
+        control_rate: float = CONTROL_RATE,
         map_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         model_edit: Callable[[mujoco.MjSpec], None] | None = None,
     ) -> None:

@@ -48,7 +48,7 @@ def _cell(column: Column, entry: dict[str, Any]) -> str:
         return f'<td class="name">{text}</td>'
     if column.kind == "ci":
         return f'<td data-value="[{value[0]!r}, {value[1]!r}]">{text}</td>'
-    if column.kind == "number" and value is not None:
+    if column.kind == "number" and isinstance(value, int | float):
         return f'<td data-value="{value!r}">{text}</td>'
     return f"<td>{text}</td>"
 

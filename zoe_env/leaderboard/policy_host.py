@@ -436,12 +436,20 @@ def _load_sb3(algo: str, path: str) -> Any:
     return NormalizedModel(model, stats)
 
 
-def load_policy(spec: str, track: str) -> Any:
-    """Load the policy of a parsed submission's ``spec`` for ``track`` (in the sandbox: untrusted)."""
+def load_policy(spec: str, track: str, control_period: float | None = None) -> Any:
+    """Load the policy of a parsed submission's ``spec`` for ``track``, called once every
+    ``control_period`` seconds (default ``interface.CONTROL_PERIOD``) (in the sandbox: untrusted).
+
+    A ``make_policy`` that takes a ``control_period`` argument is given it; one that does not
+    assumes the default period, and is refused for any other.
+    """
     import importlib
     import importlib.util
+    import inspect
 
     from zoe_env import interface
+
+    period = interface.CONTROL_PERIOD if control_period is None else float(control_period)
 
     if spec.startswith("sb3:"):
         _, algo, path, _track = spec.split(":")
@@ -449,7 +457,7 @@ def load_policy(spec: str, track: str) -> Any:
     if spec.startswith("residual:"):
         from zoe_env.residual import ResidualPolicy
 
-        return ResidualPolicy.load(spec.split(":", 1)[1])
+        return ResidualPolicy.load(spec.split(":", 1)[1], dt=period)
     if spec.endswith(".py"):
         module_spec = importlib.util.spec_from_file_location("zoe_submission", spec)
         if module_spec is None or module_spec.loader is None:
@@ -461,7 +469,20 @@ def load_policy(spec: str, track: str) -> Any:
     factory = getattr(module, "make_policy", None)
     if factory is None:
         raise ValueError(f"{spec} defines no make_policy(observation_space, action_space)")
-    return factory(interface.observation_space(track), interface.action_space())
+    spaces = interface.observation_space(track), interface.action_space()
+    try:
+        takes_period = "control_period" in inspect.signature(factory).parameters
+    except (TypeError, ValueError):  # a callable without a signature to read
+        takes_period = False
+    if takes_period:
+        return factory(*spaces, control_period=period)
+    if period != interface.CONTROL_PERIOD:
+        raise ValueError(
+            f"{spec}: make_policy takes no control_period, so it assumes {interface.CONTROL_RATE:g} Hz, "
+            f"but this env runs at {1.0 / period:g} Hz (a control period of {period:g} s): give "
+            "make_policy(observation_space, action_space, control_period) and use it"
+        )
+    return factory(*spaces)
 
 
 def main(fd: int) -> None:
@@ -487,7 +508,7 @@ def main(fd: int) -> None:
     applied.update(status)
     send_frame(sock, b"T" + json.dumps(applied, sort_keys=True).encode("utf-8"))
     try:
-        policy = load_policy(config["spec"], config["track"])
+        policy = load_policy(config["spec"], config["track"], float(config["control_period"]))
     except BaseException as err:  # anything, including SystemExit from a submission
         send_frame(sock, _error_frame(f"loading failed: {type(err).__name__}: {err}"))
         return

@@ -120,11 +120,9 @@ def entry_track(
         heading.append(scored.heading_error_deg)
         scores.append(scored.score)
         out["failure"].append(scored.failure)
-        out["rms_xte"].append(scored.rms_cross_track_m)
-        out["max_xte"].append(run["max_cross_track_m"] if run and run["completed"] else None)
-        out["time"].append(run["time_s"] if run and run["completed"] else None)
-        out["energy"].append(run["energy_per_metre_j"] if run and run["completed"] else None)
-        out["smooth"].append(run["action_smoothness"] if run and run["completed"] else None)
+        out["rms_cross_track_m"].append(scored.rms_cross_track_m)
+        for name in ("max_cross_track_m", "time_s", "energy_per_metre_j", "action_smoothness"):
+            out[name].append(run[name] if run and run["completed"] else None)  # the store's names
     if missing:
         return None
     return {"heading": heading, "scores": np.asarray(scores), **out}
@@ -178,7 +176,7 @@ def _track_report(
                 "deterministic": bool(np.ptp(s) == 0.0),
                 "mean_abs_final_heading_error_deg": _mean(h),
                 "median_abs_final_heading_error_deg": _median(h),
-                "rms_cross_track_error_m": _mean([m["rms_xte"][i] for i in cols]),
+                "rms_cross_track_m": _mean([m["rms_cross_track_m"][i] for i in cols]),
                 "failures": dict(Counter(m["failure"][i] for i in cols if m["failure"][i] is not None)),
             }
         entries.append(
@@ -191,11 +189,11 @@ def _track_report(
                 "failures": dict(Counter(f for f in m["failure"] if f is not None)),
                 "median_abs_final_heading_error_deg": _median(m["heading"]),
                 "mean_abs_final_heading_error_deg": _mean(m["heading"]),
-                "rms_cross_track_error_m": _mean(m["rms_xte"]),
-                "max_cross_track_error_m": max((v for v in m["max_xte"] if v is not None), default=None),
-                "mean_time_s": _mean(m["time"]),
-                "energy_per_metre_j": _mean(m["energy"]),
-                "action_smoothness": _mean(m["smooth"]),
+                "rms_cross_track_m": _mean(m["rms_cross_track_m"]),
+                "max_cross_track_m": max((v for v in m["max_cross_track_m"] if v is not None), default=None),
+                "mean_time_s": _mean(m["time_s"]),
+                "energy_per_metre_j": _mean(m["energy_per_metre_j"]),
+                "action_smoothness": _mean(m["action_smoothness"]),
                 "profile": scoring.performance_profile(m["heading"], taus),
                 "strata": strata,
             }
@@ -386,8 +384,8 @@ RANK_COLUMNS: tuple[Column, ...] = (
     Column("95 % CI", "score_ci95", ".1f", kind="ci"),
     Column("completion", "completion", ".0%"),
     Column("median |final heading error| (deg)", "median_abs_final_heading_error_deg", ".3f"),
-    Column("RMS cross-track (m)", "rms_cross_track_error_m", ".3f"),
-    Column("max cross-track (m)", "max_cross_track_error_m", ".3f"),
+    Column("RMS cross-track (m)", "rms_cross_track_m", ".3f"),
+    Column("max cross-track (m)", "max_cross_track_m", ".3f"),
     Column("energy (J/m)", "energy_per_metre_j", ".0f"),
     Column("smoothness", "action_smoothness", ".4f"),
     Column("failures", "failures", kind="failures"),
@@ -403,6 +401,8 @@ def cell(column: Column, entry: dict[str, Any]) -> str:
         return f"[{format(value[0], column.spec)}, {format(value[1], column.spec)}]"
     if column.kind == "failures":
         return _failures(value)
+    if isinstance(value, str):  # a placeholder in a number's place (a quick run's rank "-")
+        return value
     return _fmt(value, column.spec)
 
 

@@ -93,7 +93,7 @@ def versions() -> dict[str, str]:
     return out
 
 
-_POLICIES: dict[tuple[str, str], PolicyProcess] = {}
+_POLICIES: dict[tuple[str, str, float], PolicyProcess] = {}
 _ENVS: dict[str, Any] = {}
 _LIMITS = Limits()
 
@@ -206,7 +206,7 @@ def run_task(task: Task, limits: Limits | None = None) -> list[EpisodeRow]:
 
     limits = limits or _LIMITS
     env = _env(task.case, task.track)
-    key = (task.submission.spec, task.track)
+    key = (task.submission.spec, task.track, float(env.dt))  # a policy is made for its control period
     policy = _POLICIES.get(key)
     if policy is None:
         policy = _POLICIES[key] = PolicyProcess(
@@ -218,6 +218,7 @@ def run_task(task: Task, limits: Limits | None = None) -> list[EpisodeRow]:
             limits.sandbox,
             limits.memory,
             limits.entry,
+            control_period=float(env.dt),
         )
     every = max(1, round(1.0 / env.dt))  # the trace: one sample per second of simulated time
     rows = []

@@ -31,6 +31,7 @@ __all__ = [
     "episode_score",
     "holm_rank_groups",
     "log_score",
+    "mean_over_strata",
     "min_detectable_difference",
     "performance_profile",
     "probability_of_improvement",
@@ -129,8 +130,10 @@ def resample_indices(strata: Sequence[int] | NDArray[Any], resamples: int, seed:
     return out
 
 
-def _stratum_means(scores: FloatArray, labels: NDArray[Any]) -> FloatArray:
-    """Return 100 x the mean over strata of each stratum's mean, over the last axis of ``scores``."""
+def mean_over_strata(scores: FloatArray, labels: Sequence[Any] | NDArray[Any]) -> FloatArray:
+    """Return 100 x the mean over strata of each stratum's mean, over the last axis of ``scores``
+    (``labels``: each episode's stratum): an entry's score, as the suite's rule defines it."""
+    labels = np.asarray(labels)
     uniq = np.unique(labels)
     per = [scores[..., labels == label].mean(axis=-1) for label in uniq]
     return np.asarray(100.0 * np.mean(per, axis=0))
@@ -189,9 +192,9 @@ def compare(
         s = np.asarray(raw, dtype=np.float64)
         if s.shape != labels.shape:
             raise ValueError(f"entry {name!r} has {s.size} episode scores, the track {labels.size}")
-        boot = _stratum_means(s[idx], codes)
+        boot = mean_over_strata(s[idx], codes)
         low, high = np.percentile(boot, [tail, 100.0 - tail])
-        out[name] = Scores(s, float(_stratum_means(s, codes)), (float(low), float(high)), boot)
+        out[name] = Scores(s, float(mean_over_strata(s, codes)), (float(low), float(high)), boot)
     pairs = []
     names = list(out)
     for i, a in enumerate(names):

@@ -32,15 +32,17 @@ def _completes(task: tuple[str, str, dict[str, Any], int]) -> bool:
     import gymnasium as gym
 
     import zoe_env  # noqa: F401
+    from zoe_env.interface import TRACKS
     from zoe_env.leaderboard.entries import load_baseline
     from zoe_env.rollout import run_episode
 
     name, env_id, kwargs, seed = task
-    tracks = getattr(load_baseline(name), "TRACKS", ("feedforward", "path_following"))
+    tracks = getattr(load_baseline(name), "TRACKS", TRACKS)
     env = gym.make(
         env_id, **{**kwargs, "track": "path_following" if "path_following" in tracks else tracks[0]}
     )
-    policy = load_baseline(name).make_policy(env.observation_space, env.action_space)
+    module = load_baseline(name)
+    policy = module.make_policy(env.observation_space, env.action_space, control_period=env.unwrapped.dt)  # type: ignore[attr-defined]
     return run_episode(env.unwrapped, policy, seed).completed
 
 

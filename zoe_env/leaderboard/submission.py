@@ -4,7 +4,10 @@ A submission is one of:
 
 * a Python file (``path/to/entry.py``) or an importable module (``package.module``) that
   defines ``make_policy(observation_space, action_space)`` returning an object with
-  stable-baselines3's ``predict(obs, state, episode_start, deterministic)``. It may declare
+  stable-baselines3's ``predict(obs, state, episode_start, deterministic)``. A ``make_policy``
+  that takes a ``control_period`` argument is given the env's control period (s) by keyword;
+  one that does not assumes ``interface.CONTROL_PERIOD`` (20 Hz) and is refused on an env that
+  runs at another rate. It may declare
   ``TRACKS`` (the tracks it runs on; default both) and ``FEEDFORWARD_FIELDS_ONLY = True`` (it reads
   only the feedforward track's fields, so its path-following episodes are its feedforward ones:
   they run once and are scored on both tracks);
@@ -42,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from zoe_env.interface import TRACKS
 from zoe_env.residual import NORMALIZATION_FILE
 
 __all__ = [
@@ -53,7 +57,7 @@ __all__ = [
     "result_modules",
 ]
 
-TRACK_NAMES = ("feedforward", "path_following")
+TRACK_NAMES: tuple[str, ...] = TRACKS  # the observation tracks: interface.TRACKS
 
 
 class PolicyFailure(RuntimeError):
@@ -329,9 +333,13 @@ class PolicyProcess:
         sandbox: bool = True,
         memory_bytes: int = 4 * 2**30,
         budget: float = float("inf"),
+        control_period: float | None = None,
     ) -> None:
+        from zoe_env import interface
+
         self.spec = spec
         self.track = track
+        self.control_period = interface.CONTROL_PERIOD if control_period is None else float(control_period)
         self.files = files
         self.sandbox = sandbox
         self.memory_bytes = memory_bytes
@@ -366,6 +374,7 @@ class PolicyProcess:
         config = {
             "spec": self.spec,
             "track": self.track,
+            "control_period": self.control_period,
             "n_obs": int(interface.observation_space(self.track).shape[0]),
             "sandbox": {
                 "read": list(confinement.read),
