@@ -2,7 +2,7 @@
 # The v2 pilots of agents/README.md, by name: `agents/pilot.sh v2b` (the second: three runs one
 # after another, one core), `agents/pilot.sh v2c` or `v2d` (the third, the fourth: two runs at
 # once, a core each), `agents/pilot.sh v2e` (the fifth: one run), `agents/pilot.sh v2f` (the sixth:
-# two at once).
+# two at once), `agents/pilot.sh v2g` (the seventh: one run).
 # Resumable: a run cut off continues from its last checkpoint when the script is run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -49,8 +49,11 @@ case "${1:-}" in
     wait "$first"
     wait "$second"
     ;;
+  v2g)
+    run runs/v2g_ff_suite_asym_board_s1 --conf sac_asymmetric --env ZoeSuite-v1 --set residual.reward=board
+    ;;
   *)
-    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e|v2f" >&2
+    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e|v2f|v2g" >&2
     exit 2
     ;;
 esac

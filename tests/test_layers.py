@@ -7,7 +7,7 @@ from graphlib import CycleError, TopologicalSorter
 
 import pytest
 
-from zoe_env.imports import import_graph
+from zoe_env.imports import PACKAGE, import_graph
 
 pytestmark = pytest.mark.core  # reads source files only
 
@@ -97,3 +97,38 @@ def test_a_module_imported_only_inside_a_function_is_reached(tmp_path):
     assert imported_modules(outside, fake) == {"zoe_env.deep", "zoe_env.report"}
     with pytest.raises(ValueError, match="not a module of the package"):
         reachable(edges, ["zoe_env.missing"])
+
+
+def test_mypy_refuses_a_backend_without_step_and_a_policy_without_predicts_arguments(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.py"
+    bad.write_text(
+        "from typing import Any\n"
+        "from zoe_env.env import RoverEnv\n"
+        "from zoe_env.rollout import run_episode\n\n\n"
+        "class NoStep:\n"
+        "    dt = 0.05\n\n"
+        "    def reset(self, seed: int, streams: Any, reference: bool = False) -> Any:\n"
+        "        return None\n\n"
+        "    def end_episode(self) -> None:\n        pass\n\n"
+        "    def truth_info(self) -> dict[str, Any]:\n        return {}\n\n"
+        "    def close(self) -> None:\n        pass\n\n\n"
+        "class NoState:\n"
+        "    def predict(self, observation: Any) -> tuple[Any, Any]:\n        return None, None\n\n\n"
+        "def drive(task: Any, command: Any) -> None:\n"
+        "    RoverEnv(NoStep(), task, command, 'feedforward')\n"
+        "    run_episode(None, NoState(), 0)\n"
+    )
+    done = subprocess.run(  # in the checkout: mypy's cache there is warm after make test's own run
+        [sys.executable, "-m", "mypy", "--strict", str(bad)],
+        capture_output=True,
+        text=True,
+        cwd=PACKAGE.parent,
+        timeout=300,
+    )
+    errors = [line for line in done.stdout.splitlines() if ": error:" in line]
+    assert len(errors) == 2, done.stdout
+    assert 'incompatible type "NoStep"; expected "Backend"' in errors[0]
+    assert 'incompatible type "NoState"; expected "Policy"' in errors[1]

@@ -262,8 +262,18 @@ def _full_run(tmp_path, name, specs):
     # the progress starts before the first task (its clock), then counts each task once
     assert [c[:2] for c in calls] == [(k, len(tasks)) for k in range(len(tasks) + 1)] and calls[0][2] == 0
     assert plan(subs, suite, store) == []  # resumed: nothing left to do
-    report = rep.build_report(suite, store.rows(suite.version), subs)
+    rows = store.rows(suite.version)
+    report = rep.build_report(suite, rows, subs)
     store.close()
+    # each track's CPU-seconds: its ranked entries' runs and reference runs, as the workers timed them
+    for track, t in report["tracks"].items():
+        names = {e["entry"] for e in t["entries"]}
+        seen = {s.name: ("feedforward" if s.feedforward_only else track) for s in subs}
+        used = [r["wall_s"] for r in rows if r["entry"] in names and r["track"] == seen[r["entry"]]]
+        assert t["episode_cpu_s"] == pytest.approx(sum(used)) and t["episode_cpu_s"] > 0
+        assert t["mdd_x_sqrt_cpu_s"] == pytest.approx(t["min_detectable_difference"] * sum(used) ** 0.5)
+        for timing in ("episode_cpu_s", "mdd_x_sqrt_cpu_s"):  # timings: not the same from run to run
+            t.pop(timing)
     return suite, subs, report
 
 

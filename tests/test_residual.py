@@ -547,6 +547,54 @@ def test_the_score_rewards_return_is_the_points_the_leaderboard_takes_off(base, 
         ResidualConfig(reward="progress")
 
 
+class _Feedback:
+    """A closed-loop correction: tanh of a fixed linear map of what the agent sees."""
+
+    def __init__(self, size: int, seed: int):
+        self.gain = np.random.default_rng(seed).normal(0.0, 0.3, (1, size))
+
+    def predict(self, obs, deterministic=True):
+        return np.tanh(self.gain @ np.asarray(obs, dtype=np.float64).reshape(-1)).astype(np.float32), None
+
+
+def test_the_board_rewards_return_is_the_boards_score_of_a_closed_loop_agent_and_the_replay_s_is_not():
+    """reward='board': a training episode is the run and then its reference run, the agent acting in
+    both, and its undiscounted return is 100 x (the board's score - 1) for any policy, closed loop
+    included; reward='score' (its corrections replayed over the base) misses a closed-loop agent's."""
+    from zoe_env.leaderboard.scoring import score_episode
+    from zoe_env.leaderboard.suite import load_suite
+    from zoe_env.rollout import run_episode
+
+    kwargs = {"track": "feedforward", "episode": {"length": 3.0}}
+    config = {"base": "kinematic_3d", "mode": "turn", "scale": 0.25}
+    seed, totals, lengths = 150_322, {}, {}
+    for reward in ("board", "score"):
+        env = ResidualAction(gym.make("ZoeRough-v1", **kwargs), **config, reward=reward)
+        agent = _Feedback(env.observation_space.shape[0], 7)
+        obs, _ = env.reset(seed=seed)
+        total, steps, switched = 0.0, 0, 0
+        while True:
+            obs, r, terminated, truncated, info = env.step(agent.predict(obs)[0])
+            total, steps, switched = total + float(r), steps + 1, switched + ("reference_run" in info)
+            if terminated or truncated:
+                break
+        totals[reward], lengths[reward] = total, (steps, switched)
+    plain = gym.make("ZoeRough-v1", **kwargs)
+    agent = _Feedback(env.observation_space.shape[0], 7)  # the same map, on the board
+    policy = ResidualPolicy(ResidualConfig(**config, track="feedforward"), agent)
+    run = run_episode(plain, policy, seed)
+    ref = run_episode(plain, policy, seed, reference=True)
+    board = score_episode(load_suite().rule, "feedforward", run.as_dict(), ref.as_dict()).score
+    assert lengths["board"] == (run.steps + ref.steps, 1) and lengths["score"] == (run.steps, 0)
+    assert board < 0.95  # the feedback turns the rover: a score to get right
+    assert totals["board"] == pytest.approx(100.0 * (board - 1.0), abs=1e-9)
+    assert abs(totals["score"] - 100.0 * (board - 1.0)) > 1.0  # the replay is not the agent's own reference
+    with pytest.raises(ValueError, match="reward='board' runs its reference runs itself"):
+        ResidualAction(gym.make("ZoeRough-v1", **kwargs), **config, reward="board").reset(
+            seed=seed, options={"reference": True}
+        )
+
+
 def test_the_suite_mix_runs_each_episode_as_the_leaderboard_runs_its_case_and_weighs_as_the_board():
     """ZoeSuite-v1 on a seed is the drawn case's env on that seed, bit for bit; the seed decides the
     draw; consecutive seeds (the validation episodes) meet every stratum; a stratum's cases come

@@ -6,9 +6,12 @@ import argparse
 import math
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from zoe_env.config import parse_kwargs
+
+if TYPE_CHECKING:
+    from zoe_env.rollout import Policy
 
 __all__ = ["POLICY_NAMES", "add_demo_arguments", "add_run_arguments", "demo_main", "make_policy", "run_main"]
 
@@ -50,24 +53,28 @@ def demo_main(args: argparse.Namespace) -> int:
 POLICY_NAMES = ("kinematic_2d", "kinematic_3d", "zero")
 
 
-def make_policy(spec: str, env: object) -> object:
+def make_policy(spec: str, env: object) -> Policy:
     """Return the policy ``spec`` names for ``env``: a built-in controller (:data:`POLICY_NAMES`,
     for the env's control period), or any submission spec, as ``zoe evaluate --policy`` takes it,
     loaded in this process (``zoe run`` is the user's own run: no sandbox)."""
     from zoe_env.controllers import Kinematic2D, Kinematic3D
 
+    policy: Policy
     if spec == "kinematic_2d":
-        return Kinematic2D.for_env(env)
-    if spec == "kinematic_3d":
-        return Kinematic3D.for_env(env)
-    if spec == "zero":
-        return _ZeroPolicy()
-    from zoe_env.leaderboard.entries import entry_spec
-    from zoe_env.leaderboard.policy_host import load_policy
-    from zoe_env.leaderboard.submission import parse_submission
+        policy = Kinematic2D.for_env(env)
+    elif spec == "kinematic_3d":
+        policy = Kinematic3D.for_env(env)
+    elif spec == "zero":
+        policy = _ZeroPolicy()
+    else:
+        from zoe_env.leaderboard.entries import entry_spec
+        from zoe_env.leaderboard.policy_host import load_policy
+        from zoe_env.leaderboard.submission import parse_submission
 
-    sub = parse_submission(entry_spec(spec))  # a clear ValueError for anything else
-    return load_policy(sub.spec, getattr(env, "track", "path_following"), float(env.dt))  # type: ignore[attr-defined]
+        sub = parse_submission(entry_spec(spec))  # a clear ValueError for anything else
+        period = float(getattr(env, "dt"))  # noqa: B009  (env is any env: its control period)
+        policy = load_policy(sub.spec, getattr(env, "track", "path_following"), period)
+    return policy
 
 
 class _ZeroPolicy:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, SupportsFloat
+from typing import Any, Protocol, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -17,18 +17,46 @@ from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from zoe_env import interface
-from zoe_env.config import CommandConfig, EnvConfig, episode_streams, resolve
+from zoe_env.config import CommandConfig, EnvConfig, EpisodeStreams, episode_streams, resolve
 from zoe_env.geometry import ZOE
-from zoe_env.task import BackendFault, DrivingTask
+from zoe_env.task import BackendFault, DrivingTask, Reading
 from zoe_env.terrain import TERRAIN_PRESETS
 
-__all__ = ["TERRAIN_PRESETS", "RoverEnv", "ZoeEnv"]
+__all__ = ["TERRAIN_PRESETS", "Backend", "RoverEnv", "ZoeEnv"]
 
 FloatArray = NDArray[np.float64]
 # Gymnasium's own limit on nothing; the GL framebuffer's, beyond which a renderer cannot be made
 # on common drivers (GL_MAX_RENDERBUFFER_SIZE is 16384 on the EGL drivers measured here).
 MAX_FRAME_SIZE = 16384
 _RESET_OPTIONS = frozenset(("reference",))
+
+
+class Backend(Protocol):
+    """What :class:`RoverEnv` drives: the simulator (:class:`zoe_env.sim.SimBackend`) or a rover
+    over the link (:class:`zoe_env.hardware.env.LinkBackend`); mypy checks both against it."""
+
+    dt: float  # s, the control period
+
+    def reset(self, seed: int, streams: EpisodeStreams, reference: bool = False) -> Reading:
+        """Start the episode of ``seed`` (its reference run on flat ground with ``reference``)."""
+        ...
+
+    def step(self, wheel_rates: FloatArray) -> Reading:
+        """Command the four wheel rates (rad/s) for one control period; raise ``BackendFault``
+        when the episode cannot go on."""
+        ...
+
+    def end_episode(self) -> None:
+        """End the episode under way (the hardware backend stops the rover)."""
+        ...
+
+    def truth_info(self) -> dict[str, Any]:
+        """Return the privileged info of the step (``info_truth``); empty where there is none."""
+        ...
+
+    def close(self) -> None:
+        """Release what the backend holds."""
+        ...
 
 
 class RoverEnv(gym.Env[FloatArray, NDArray[np.float32]]):
@@ -43,7 +71,7 @@ class RoverEnv(gym.Env[FloatArray, NDArray[np.float32]]):
 
     def __init__(
         self,
-        backend: Any,
+        backend: Backend,
         task: DrivingTask,
         command: CommandConfig,
         track: str,
@@ -260,6 +288,7 @@ class ZoeEnv(RoverEnv, EzPickle):
             info_truth,
             reject_invalid_actions,
         )
+        self.sim_backend = backend  # the backend, as the simulator it is
         # pickled as its constructor's arguments (a few hundred bytes), not its MuJoCo state:
         # unpickled, it is a fresh env of the same configuration, to be reset (after
         # RoverEnv.__init__, whose cooperative chain would call EzPickle.__init__ without them)
@@ -290,17 +319,17 @@ class ZoeEnv(RoverEnv, EzPickle):
     @property
     def sim(self) -> Any:
         """Return the :class:`zoe_env.sim.ZoeSim` of the episode under way (a reference run has its own)."""
-        return self.backend.sim
+        return self.sim_backend.sim
 
     @property
     def model(self) -> Any:
         """Return the MuJoCo model of the episode under way."""
-        return self.backend.sim.model
+        return self.sim_backend.sim.model
 
     @property
     def data(self) -> Any:
         """Return the MuJoCo data of the episode under way."""
-        return self.backend.sim.data
+        return self.sim_backend.sim.data
 
     def step(self, action: Any) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply the scaled wheel rates for one control step; return the Gymnasium 5-tuple."""

@@ -65,8 +65,11 @@ BASES = ("kinematic_3d", "heading_pi", "pure_pursuit", "stanley")
 #           follows the base's speed (a positive u turns Zoë right)
 MODES = ("add", "turn")
 # the training reward: "env", the env's own terms; "score", the leaderboard's per-episode score as a
-# potential (ScoreShaping): the undiscounted return is 100 x (score - 1) plus the correction costs
-REWARDS = ("env", "score")
+# potential (ScoreShaping): the undiscounted return is 100 x (score - 1) plus the correction costs,
+# against the run's corrections replayed over the base on flat ground; "board", the same against the
+# agent's own run on flat ground, as the board scores it: a training episode is the run and then,
+# the agent still acting, the same seed's reference run
+REWARDS = ("env", "score", "board")
 TURN_PATTERN = (1.0, -1.0, -1.0, 1.0)  # FL FR RL RR of a "turn" correction
 ALGOS = ("SAC", "TD3", "PPO")
 # the keys of an observation with critic_truth: what the actor sees, what only the critic sees
@@ -91,6 +94,7 @@ TRUTH_FIELDS = (
     "latency_steps",
     "friction_scale",
     "mass_scale",
+    "reference_phase",  # 1 in the reference run of a "board" episode, else 0
 )
 _TURN = np.array(TURN_PATTERN, dtype=np.float32)
 
@@ -152,10 +156,10 @@ class ResidualConfig:
                 value = int(value)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= 200:
                 raise ValueError(f"residual {name} must be an integer in [{low}, 200], got {value!r}")
-        if self.critic_truth and self.reward != "score":
+        if self.critic_truth and self.reward == "env":
             raise ValueError(
-                "residual critic_truth needs reward='score': its heading deviation is taken against "
-                "the score reward's reference run"
+                "residual critic_truth needs reward='score' or 'board': its heading deviation is "
+                "taken against the score reward's reference run"
             )
 
     @classmethod
@@ -389,10 +393,16 @@ class ScoreShaping:
     episode's undiscounted return is 100 x (that score - 1): the board's score exactly for the
     base, and near it for corrections that do not depend on what the agent sees.
 
-    Not exact: a closed-loop agent's own reference run is not the replay; the return an
-    algorithm discounts (SAC's gamma 0.98: 2.5 s) weighs the interim Phi against the base's
-    reference far more than the last step; and an episode cut by an outer wrapper (no
+    Not exact: a closed-loop agent's own reference run is not the replay (for trained agents the
+    gap is large: ``agents/reference_gap.py``, results in ``agents/README.md``); the
+    return an algorithm discounts (SAC's gamma 0.98: 2.5 s) weighs the interim Phi against the
+    base's reference far more than the last step; and an episode cut by an outer wrapper (no
     ``info["metrics"]``) ends on the interim Phi.
+
+    ``reward="board"`` (``paired``) makes the last step exact: the episode is the run and then
+    the same seed's reference run, the agent acting in both as it does on the board. In the
+    reference run Phi is taken against the agent's own run at equal progress, and its last step
+    is the board's score of the pair; a run that fails ends the episode on the failure score.
     """
 
     POINTS = 100.0
@@ -402,6 +412,9 @@ class ScoreShaping:
 
         self.rule = load_suite().rule  # the default suite's: the score the board gives
         self.track = config.track
+        self.paired = config.reward == "board"  # the agent drives the reference run itself
+        self.in_reference = False  # in the reference run of a paired episode
+        self._run: dict[str, Any] | None = None  # the paired episode's run, once it has ended
         self.residual = Residual(config, dt)  # its own base (and gate) for the reference runs
         self._references: dict[int, Any] = {}  # per simulated env: a fresh env of its configuration
         self.reference_env: Any = self._reference_env(simulated(env))
@@ -452,9 +465,25 @@ class ScoreShaping:
         self._ref_heading = np.asarray(heading)
         self._corrections = []
         self.phi, self._xte_sq, self._steps = 1.0, 0.0, 0
+        self.in_reference, self._run = False, None
+        self._run_progress: list[float] = []
+        self._run_heading: list[float] = []
+
+    def begin_run(self, info: dict[str, Any]) -> None:
+        """Note the run's state at reset (its ``info``): the first point of its heading by progress."""
+        self._run_progress, self._run_heading = [float(info["progress"])], [float(info["heading_error"])]
+
+    def to_reference(self, metrics: dict[str, Any]) -> None:
+        """End the run of a paired episode (its ``info["metrics"]``): from now on the steps are
+        its reference run's, and each is taken against the run at equal progress."""
+        self._run = summarise(self._seed, metrics, 0.0, False, None).as_dict()
+        self._ref_progress = np.maximum.accumulate(np.asarray(self._run_progress))
+        self._ref_heading = np.asarray(self._run_heading)
+        self.in_reference = True
 
     def deviation(self, info: dict[str, Any]) -> float:
-        """Return the step's true heading error minus the reference run's at equal progress (rad)."""
+        """Return the step's true heading error minus the other run's at equal progress (rad): the
+        base's reference run's, or in a paired episode's reference run the agent's own run's."""
         ref = float(np.interp(float(info["progress"]), self._ref_progress, self._ref_heading))
         return float(info["heading_error"]) - ref
 
@@ -465,16 +494,37 @@ class ScoreShaping:
         return episode_score(self.rule, self.track, math.degrees(heading_error), rms)
 
     def reward(self, correction: Any, info: dict[str, Any], done: bool) -> float:
-        """Return the reward of the step that applied ``correction`` and returned ``info``."""
+        """Return the reward of the step that applied ``correction`` and returned ``info``.
+
+        In a paired episode the run's last step (``done``, the run completed) is not the episode's:
+        its Phi is the interim one, and :meth:`to_reference` follows.
+        """
+        from zoe_env.leaderboard.scoring import score_episode
+
+        if self.in_reference:  # a paired episode's reference run, against the agent's own run
+            assert self._run is not None
+            if done and "metrics" in info:
+                ref = summarise(self._seed, info["metrics"], 0.0, True, None).as_dict()
+                phi = score_episode(self.rule, self.track, self._run, ref).score
+            else:
+                phi = self._score(abs(self.deviation(info)), float(self._run["rms_cross_track_m"]))
+            reward = self.POINTS * (phi - self.phi)
+            self.phi = phi
+            return reward
         self._corrections.append(np.array(correction, dtype=np.float32).reshape(-1))
         self._xte_sq += float(info["cross_track_error"]) ** 2
         self._steps += 1
-        if done and "metrics" in info:
-            from zoe_env.leaderboard.scoring import score_episode
-
-            _, _, reference = self._reference(self._corrections)
-            run = summarise(self._seed, info["metrics"], 0.0, False, None).as_dict()
-            phi = score_episode(self.rule, self.track, run, reference).score
+        if self.paired:
+            self._run_progress.append(float(info["progress"]))
+            self._run_heading.append(float(info["heading_error"]))
+        if done and "metrics" in info and not (self.paired and info["metrics"]["completed"]):
+            if self.paired:  # the run failed: the board scores the failure, whatever its reference
+                run = summarise(self._seed, info["metrics"], 0.0, False, None).as_dict()
+                phi = score_episode(self.rule, self.track, run, run).score
+            else:
+                _, _, reference = self._reference(self._corrections)
+                run = summarise(self._seed, info["metrics"], 0.0, False, None).as_dict()
+                phi = score_episode(self.rule, self.track, run, reference).score
         else:
             phi = self._score(abs(self.deviation(info)), math.sqrt(self._xte_sq / self._steps))
         reward = self.POINTS * (phi - self.phi)
@@ -504,7 +554,7 @@ class ResidualAction(
         if config.get("track", track) != track:
             raise ValueError(f"the residual's track {config['track']!r} is not the env's ({track!r})")
         self.config = ResidualConfig.from_dict({**config, "track": track}, "ResidualAction")
-        if self.config.reward == "score":
+        if self.config.reward != "env":
             simulated(env)  # raises unless the episodes are simulated: it runs their reference runs
         self.residual = Residual(self.config, float(getattr(env.unwrapped, "dt", interface.CONTROL_PERIOD)))
         inner = env.observation_space
@@ -513,7 +563,7 @@ class ResidualAction(
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.config.action_size,), dtype=np.float32)
         self.shaping = (
             ScoreShaping(env, self.config, float(getattr(env.unwrapped, "dt", interface.CONTROL_PERIOD)))
-            if self.config.reward == "score"
+            if self.config.reward != "env"
             else None
         )
 
@@ -523,9 +573,13 @@ class ResidualAction(
         obs, info = self.env.reset(seed=seed, options=options)
         if self.shaping is not None:
             if (options or {}).get("reference"):
-                raise ValueError("a residual env with reward='score' runs its reference runs itself")
+                raise ValueError(
+                    f"a residual env with reward={self.config.reward!r} runs its reference runs itself"
+                )
             sim = simulated(self.env)
             self.shaping.start(int(sim.episode_seed), sim)
+            if self.shaping.paired:
+                self.shaping.begin_run(info)
         return self._observe(self.residual.start(obs), info), info
 
     def _observe(self, seen: NDArray[np.float64], info: dict[str, Any]) -> Any:
@@ -561,6 +615,7 @@ class ResidualAction(
             float(backend.latency),
             backend.sim.friction_scale,
             backend.sim.mass_scale,
+            float(self.shaping.in_reference),
         )
         return np.array(values, dtype=np.float64)
 
@@ -578,6 +633,22 @@ class ResidualAction(
         info["reward_correction"], info["reward_correction_rate"] = magnitude, rate
         if self.residual.gate is not None:
             info["gate_open"] = self.residual.gate.open
+        shaping = self.shaping
+        if (
+            shaping is not None
+            and shaping.paired
+            and not shaping.in_reference
+            and (terminated or truncated)
+            and info.get("metrics", {}).get("completed")
+        ):
+            # a paired episode goes on: the same seed's reference run, the agent still acting (the
+            # simulated env itself is reset: the wrappers between would draw another seed)
+            shaping.to_reference(info["metrics"])
+            sim = simulated(self.env)
+            obs, start = sim.reset(seed=int(sim.episode_seed), options={"reference": True})
+            info["reference_run"] = start  # the reference run's reset info; the step is the run's last
+            seen = self._observe(self.residual.start(obs), start)
+            return seen, float(reward) + magnitude + rate, False, False, info
         seen = self._observe(self.residual.next(obs), info)
         return seen, float(reward) + magnitude + rate, terminated, truncated, info
 

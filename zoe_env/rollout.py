@@ -10,11 +10,27 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["EpisodeSummary", "run_episode"]
+__all__ = ["EpisodeSummary", "Policy", "run_episode"]
+
+
+class Policy(Protocol):
+    """What :func:`run_episode` drives: stable-baselines3's ``predict`` (a controller, an SB3
+    model, a residual agent, a submission's policy)."""
+
+    def predict(
+        self,
+        observation: Any,
+        /,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[Any, Any]:
+        """Return the action for ``observation`` and the policy's next state."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -76,7 +92,7 @@ def summarise(
 
 def run_episode(
     env: Any,
-    policy: Any,
+    policy: Policy,
     seed: int,
     reference: bool = False,
     on_step: Callable[[dict[str, Any], Any, Any], None] | None = None,

@@ -75,7 +75,8 @@ def _track(track: str, t: dict[str, Any], audit: list[dict[str, Any]], images: d
             "Rank: 1 + the number of entries significantly better (paired bootstrap at 95 %, "
             "Holm-corrected over "
             f"every pair); equal ranks are one group. Minimum detectable difference: "
-            f"{t['min_detectable_difference']:.1f} points (80 % power).</p>"
+            f"{t['min_detectable_difference']:.1f} points (80 % power), "
+            f"{html.escape(reports.resolution_line(t))}.</p>"
         )
     entries = t["entries"]
     if entries:

@@ -123,6 +123,7 @@ def entry_track(
         out["rms_cross_track_m"].append(scored.rms_cross_track_m)
         for name in ("max_cross_track_m", "time_s", "energy_per_metre_j", "action_smoothness"):
             out[name].append(run[name] if run and run["completed"] else None)  # the store's names
+        out["wall_s"].append(sum(float(r["wall_s"]) for r in (run, ref) if r is not None))
     if missing:
         return None
     return {"heading": heading, "scores": np.asarray(scores), **out}
@@ -200,9 +201,14 @@ def _track_report(
         )
     entries.sort(key=lambda e: (int(e["rank_group"]), -float(e["score"]), str(e["entry"])))
     mdd = scoring.min_detectable_difference(pairs, rule.confidence)
+    # the worker seconds of the ranked entries' runs and reference runs (one core each; an
+    # episode a feedforward-only entry shares between tracks counts on each)
+    cpu_s = float(sum(sum(m["wall_s"]) for m in measured.values()))
     return {
         "entries": entries,
         "partial": partial,
+        "episode_cpu_s": cpu_s,
+        "mdd_x_sqrt_cpu_s": None if mdd is None else mdd * math.sqrt(cpu_s),
         "pairs": [
             {
                 "a": c.a,
@@ -357,7 +363,17 @@ def smoke(report: dict[str, Any]) -> dict[str, Any]:
         t["entries"].sort(key=lambda e: (-float(e["score"]), str(e["entry"])))
         t["pairs"] = []
         t["min_detectable_difference"] = None
+        t["mdd_x_sqrt_cpu_s"] = None
     return out
+
+
+def resolution_line(t: dict[str, Any]) -> str:
+    """Return what a track's resolution cost: its episodes' CPU-seconds and MDD x sqrt(CPU-s)."""
+    merit = t.get("mdd_x_sqrt_cpu_s")
+    return (
+        f"from {t.get('episode_cpu_s', 0.0):,.0f} CPU-seconds of episodes (each worker's seconds, one core "
+        f"each); MDD x sqrt(CPU-s) {'-' if merit is None else f'{merit:.0f}'}, lower is better"
+    )
 
 
 @dataclass(frozen=True)
@@ -479,7 +495,7 @@ def to_table(report: dict[str, Any]) -> str:
             lines.append(
                 f"rank: 1 + the entries significantly better (paired bootstrap, Holm, 95 %); minimum "
                 "detectable "
-                f"difference {t['min_detectable_difference']:.1f} points (80 % power)"
+                f"difference {t['min_detectable_difference']:.1f} points (80 % power), {resolution_line(t)}"
             )
         if entries:
             strata = list(entries[0]["strata"])
@@ -564,6 +580,8 @@ def to_markdown(report: dict[str, Any], tracks: Sequence[str] | None = None, det
                 "the entries significantly better (paired bootstrap, Holm-corrected, 95 %); the minimum "
                 f"detectable difference is {t['min_detectable_difference']:.1f} points.",
             ]
+            if detail:  # the README's table stays digit for digit the same from a rerun: no timings
+                out[-1] = out[-1][:-1] + f" (80 % power), {resolution_line(t)}."
         if detail and entries:
             out += _markdown_cells(entries, t["pairs"])
     if detail:
