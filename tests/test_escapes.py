@@ -181,6 +181,30 @@ def test_an_overflowing_action_is_a_policy_error_row_and_the_run_goes_on(tmp_pat
     assert all(r["completed"] for r in rows if r["entry"] == "kinematic_2d")
 
 
+def test_no_state_passes_from_an_episodes_run_to_its_reference_run(tmp_path):
+    """A policy that remembers what it drove could replay it on the reference run (and score its
+    own turns away); each kind of run has its own policy process, so the reference's has never
+    seen the run: on flat ground, where the two runs are nearly one episode, they drive alike."""
+    suite = load_suite(TINY)
+    store = Store(tmp_path / "lb.db")
+    counting = """
+    if episode_start is not None and bool(np.asarray(episode_start).any()):
+        self.episodes = getattr(self, "episodes", 0) + 1
+    return np.full(4, 0.3 * self.episodes), None  # a second episode in one process drives faster
+    """
+    sub = parse_submission(_policy(tmp_path, "remembers", counting))
+    flat = [(s.name, c, seed) for s in suite.strata.values() if s.name == "flat" for c, seed in s.episodes()]
+    tasks = plan([sub], suite, store, flat[:1], tracks=["feedforward"])
+    assert evaluate(tasks, store, workers=1) == len(tasks) == 1
+    rows = {r["reference"]: r for r in store.rows(suite.version)}
+    store.close()
+    run, ref = rows[False], rows[True]
+    assert run["completed"] and ref["completed"]
+    assert run["steps"] == ref["steps"] and run["time_s"] == ref["time_s"]  # driven at one speed
+    # the reference's flat map is not ZoeFlat's heightfield: the same drive, within a tenth of a degree
+    assert abs(run["final_heading_error_deg"] - ref["final_heading_error_deg"]) < 0.1
+
+
 # -- what the policy inherits: nothing -----------------------------------------------------------
 
 TERMINAL = """

@@ -589,6 +589,9 @@ def test_the_board_rewards_return_is_the_boards_score_of_a_closed_loop_agent_and
     assert board < 0.95  # the feedback turns the rover: a score to get right
     assert totals["board"] == pytest.approx(100.0 * (board - 1.0), abs=1e-9)
     assert abs(totals["score"] - 100.0 * (board - 1.0)) > 1.0  # the replay is not the agent's own reference
+    with pytest.raises(ValueError, match="the wrapper TimeLimit under it would not see"):
+        limited = gym.wrappers.TimeLimit(gym.make("ZoeRough-v1", **kwargs), 500)
+        ResidualAction(limited, **config, reward="board")
     with pytest.raises(ValueError, match="reward='board' runs its reference runs itself"):
         ResidualAction(gym.make("ZoeRough-v1", **kwargs), **config, reward="board").reset(
             seed=seed, options={"reference": True}

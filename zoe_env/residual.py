@@ -554,6 +554,8 @@ class ResidualAction(
         if config.get("track", track) != track:
             raise ValueError(f"the residual's track {config['track']!r} is not the env's ({track!r})")
         self.config = ResidualConfig.from_dict({**config, "track": track}, "ResidualAction")
+        if self.config.reward == "board":
+            _check_pass_through(env)
         if self.config.reward != "env":
             simulated(env)  # raises unless the episodes are simulated: it runs their reference runs
         self.residual = Residual(self.config, float(getattr(env.unwrapped, "dt", interface.CONTROL_PERIOD)))
@@ -651,6 +653,22 @@ class ResidualAction(
             return seen, float(reward) + magnitude + rate, False, False, info
         seen = self._observe(self.residual.next(obs), info)
         return seen, float(reward) + magnitude + rate, terminated, truncated, info
+
+
+def _check_pass_through(env: gym.Env[Any, Any]) -> None:
+    """Refuse a wrapper under a reward="board" env that a reference run's reset would bypass."""
+    from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
+
+    passing = (OrderEnforcing, PassiveEnvChecker, TrainingSeeds, ValidationSeeds)
+    inner: Any = env
+    while isinstance(inner, gym.Wrapper):
+        if not isinstance(inner, passing):
+            raise ValueError(
+                f"reward='board' resets the simulated env itself for each reference run, which the "
+                f"wrapper {type(inner).__name__} under it would not see: put it outside ResidualAction "
+                f"(allowed under it: {', '.join(w.__name__ for w in passing)})"
+            )
+        inner = inner.env
 
 
 def simulated(env: gym.Env[Any, Any]) -> Any:

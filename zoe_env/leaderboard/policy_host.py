@@ -446,6 +446,7 @@ def load_policy(spec: str, track: str, control_period: float | None = None) -> A
     import importlib
     import importlib.util
     import inspect
+    import math
 
     from zoe_env import interface
 
@@ -471,12 +472,13 @@ def load_policy(spec: str, track: str, control_period: float | None = None) -> A
         raise ValueError(f"{spec} defines no make_policy(observation_space, action_space)")
     spaces = interface.observation_space(track), interface.action_space()
     try:
-        takes_period = "control_period" in inspect.signature(factory).parameters
+        parameters = inspect.signature(factory).parameters.values()
     except (TypeError, ValueError):  # a callable without a signature to read
-        takes_period = False
+        parameters = []  # type: ignore[assignment]
+    takes_period = any(p.name == "control_period" or p.kind is p.VAR_KEYWORD for p in parameters)
     if takes_period:
         return factory(*spaces, control_period=period)
-    if period != interface.CONTROL_PERIOD:
+    if not math.isclose(period, interface.CONTROL_PERIOD, rel_tol=1e-9):
         raise ValueError(
             f"{spec}: make_policy takes no control_period, so it assumes {interface.CONTROL_RATE:g} Hz, "
             f"but this env runs at {1.0 / period:g} Hz (a control period of {period:g} s): give "

@@ -38,7 +38,9 @@ class Limits:
     # 20 Hz control period (assumed: a policy that cannot keep up at half rate cannot drive Zoe)
     step_mean: float = 0.1
     episode: float = 900.0  # one whole episode, wall clock
-    entry: float = 1800.0  # predict() time of one entry in one worker process, over all its tasks
+    # predict() time of one entry in one policy process, over all its tasks (a worker keeps one for
+    # an entry's runs and one for its reference runs)
+    entry: float = 1800.0
     memory: int = 4 * 2**30  # bytes of memory for the policy process (cgroup; RLIMIT_DATA too)
     sandbox: bool = True  # confine the policy process (zoe_env.leaderboard.sandbox)
 
@@ -93,7 +95,9 @@ def versions() -> dict[str, str]:
     return out
 
 
-_POLICIES: dict[tuple[str, str, float], PolicyProcess] = {}
+# one policy process per entry, track, control period and kind of run: an episode's reference runs
+# in another process than its run, so no state a policy keeps can pass from the run to its reference
+_POLICIES: dict[tuple[str, str, float, bool], PolicyProcess] = {}
 _ENVS: dict[str, Any] = {}
 _LIMITS = Limits()
 
@@ -206,23 +210,23 @@ def run_task(task: Task, limits: Limits | None = None) -> list[EpisodeRow]:
 
     limits = limits or _LIMITS
     env = _env(task.case, task.track)
-    key = (task.submission.spec, task.track, float(env.dt))  # a policy is made for its control period
-    policy = _POLICIES.get(key)
-    if policy is None:
-        policy = _POLICIES[key] = PolicyProcess(
-            task.submission.spec,
-            task.track,
-            limits.load,
-            limits.step,
-            task.submission.files,
-            limits.sandbox,
-            limits.memory,
-            limits.entry,
-            control_period=float(env.dt),
-        )
     every = max(1, round(1.0 / env.dt))  # the trace: one sample per second of simulated time
     rows = []
     for reference in (False, True) if task.with_reference else (False,):
+        key = (task.submission.spec, task.track, float(env.dt), reference)
+        policy = _POLICIES.get(key)
+        if policy is None:
+            policy = _POLICIES[key] = PolicyProcess(
+                task.submission.spec,
+                task.track,
+                limits.load,
+                limits.step,
+                task.submission.files,
+                limits.sandbox,
+                limits.memory,
+                limits.entry,
+                control_period=float(env.dt),
+            )
         trace: list[float] = []
         sample = _sampler(trace, every)
         start = time.perf_counter()

@@ -101,13 +101,24 @@ _RESULT_ROOTS = ("zoe_env.leaderboard.runner", "zoe_env.sb3_policies")
 def result_modules() -> tuple[str, ...]:
     """Return the package's modules whose code decides an episode's numbers (:func:`package_hash`)."""
     from zoe_env import imports
-    from zoe_env.leaderboard.entries import baselines_dir
+    from zoe_env.leaderboard.entries import ALL, baselines_dir
 
     edges, _ = imports.import_graph()
     roots = set(_RESULT_ROOTS)
-    for path in sorted(baselines_dir().glob("*.py")):
-        roots |= imports.imported_modules(path)
+    for name in ALL:
+        roots |= imports.imported_modules(baselines_dir() / f"{name}.py")
     return tuple(sorted(imports.reachable(edges, roots)))
+
+
+def _own_modules_hash(path: Path) -> bytes:
+    """Return the bytes of the package's modules that the submission file ``path`` reaches beyond
+    :func:`result_modules` (empty for a submission that imports none): its code hash covers them."""
+    from zoe_env import imports
+
+    edges, _ = imports.import_graph()
+    extra = sorted(imports.reachable(edges, imports.imported_modules(path)) - set(result_modules()))
+    files = imports.module_files()
+    return b"".join(name.encode() + files[name].read_bytes() for name in extra)
 
 
 def package_hash() -> str:
@@ -242,7 +253,9 @@ def _parse(spec: str) -> Submission:
         name, loader = spec.rsplit(".", 1)[-1], spec
     source = origin.read_bytes()
     tracks, feedforward_only = _declarations(source.decode(), str(origin))
-    digest = hashlib.sha256(source + base.encode()).hexdigest()
+    # the code hash: its source, the package's results hash and any other module of the package it
+    # reaches (a submission may drive code the episode runner does not)
+    digest = hashlib.sha256(source + base.encode() + _own_modules_hash(origin)).hexdigest()
     return Submission(name, loader, digest[:16], tracks, feedforward_only, (str(origin),))
 
 
