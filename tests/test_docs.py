@@ -131,8 +131,8 @@ def test_the_stamp_moves_with_what_computes_scores_and_not_with_formatting():
         '"""Return one entry\'s measurements', '"""Return, reworded, one entry\'s measurements'
     )
     assert reworded != source and report.computing_code(reworded) == base
-    # a change to what an episode's failure is: other code
-    changed = source.replace('return "missing"', 'return "absent"')
+    # a change to what counts as a missing episode: other code
+    changed = source.replace('scored.failure == "missing"', 'scored.failure == "absent"')
     assert changed != source and report.computing_code(changed) != base
 
 

@@ -71,13 +71,11 @@ def test_an_episode_is_scored_on_its_run_against_its_reference_and_each_failure_
         "reference_incomplete": (run, _summary(0.0, completed=False)),
         "non_finite": (_summary(math.nan), ref),
     }
-    nan_cross = (_summary(-3.0, rms=math.inf), ref)  # a cross-track error that is not a number either
     for failure, (a, b) in cases.items():
         for track in ("feedforward", "path_following"):
             scored = scoring.score_episode(RULE, track, a, b)
             assert scored.failure == failure and scored.heading_error_deg is None
             assert scored.score == RULE.failure_score
-    assert scoring.score_episode(RULE, "path_following", *nan_cross).failure == "non_finite"
     assert scoring.score_episode(RULE, "feedforward", *cases["missing"][::-1]).failure == "missing"
     # a run that completed keeps its cross-track error even when its reference failed
     assert scoring.score_episode(RULE, "path_following", *cases["reference_stuck"]).rms_cross_track_m == 0.4

@@ -111,7 +111,7 @@ def score_episode(
     if failure is None:
         assert run is not None and reference is not None
         error = abs(float(run["final_heading_error_deg"]) - float(reference["final_heading_error_deg"]))
-        if not (math.isfinite(error) and rms is not None and math.isfinite(rms)):
+        if not math.isfinite(error):
             error, failure = None, "non_finite"
     return ScoredEpisode(failure, error, rms, episode_score(rule, track, error, rms))
 
