@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
@@ -29,12 +28,7 @@ import numpy as np
 def _episodes(per_stratum: int) -> list[tuple[str, str, dict[str, Any], int]]:
     from zoe_env.leaderboard.suite import TUNING_BASES, load_suite, on_tuning_seeds
 
-    suite = on_tuning_seeds(load_suite(), TUNING_BASES["agents"], per_stratum)
-    out = []
-    for ep in suite.episodes():
-        case = suite.case(ep.stratum, ep.case)
-        out.append((ep.stratum, case.env_id, dict(case.kwargs), ep.seed))
-    return out
+    return on_tuning_seeds(load_suite(), TUNING_BASES["agents"], per_stratum).jobs()
 
 
 def measure_one(job: tuple[str, tuple[str, str, dict[str, Any], int]]) -> dict[str, Any]:
@@ -44,7 +38,7 @@ def measure_one(job: tuple[str, tuple[str, str, dict[str, Any], int]]) -> dict[s
     import zoe_env  # noqa: F401
     from zoe_env.leaderboard.scoring import score_episode
     from zoe_env.leaderboard.suite import load_suite
-    from zoe_env.residual import Residual, ResidualPolicy
+    from zoe_env.residual import ResidualPolicy, ScoreShaping
     from zoe_env.rollout import run_episode
 
     folder, (stratum, env_id, kwargs, seed) = job
@@ -66,25 +60,10 @@ def measure_one(job: tuple[str, tuple[str, str, dict[str, Any], int]]) -> dict[s
     ref = run_episode(env, agent, seed, reference=True)
     in_ref = list(corrections)
     board = score_episode(rule, "feedforward", run.as_dict(), ref.as_dict())
-    # the score reward's reference: the run's corrections replayed over the base, open loop
-    base = Residual(agent.config, env.dt)
-    obs, _ = env.reset(seed=seed, options={"reference": True})
-    base.start(obs)
-    zero = np.zeros(agent.config.action_size, dtype=np.float32)
-    k = 0
-    while True:
-        obs, _, terminated, truncated, info = env.step(base.act(in_run[k] if k < len(in_run) else zero))
-        base.next(obs)
-        k += 1
-        if terminated or truncated:
-            break
-    m = info["metrics"]
-    replayed = {
-        "completed": bool(m["completed"]),
-        "failure": m["failure"],
-        "final_heading_error_deg": math.degrees(float(m["final_heading_error"])),
-        "rms_cross_track_m": float(m["rms_cross_track_error"]),
-    }
+    # the score reward's reference, as training computes it: the run's corrections replayed over the base
+    shaping = ScoreShaping(env, agent.config, env.dt)
+    shaping.start(seed, env)
+    _, _, replayed = shaping.replay(in_run)
     replay = score_episode(rule, "feedforward", run.as_dict(), replayed)
     env.close()
     return {

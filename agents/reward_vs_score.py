@@ -36,16 +36,7 @@ POLICIES = ("base", "random", "feedback")
 def _episodes(per_stratum: int) -> list[tuple[str, str, dict[str, Any], int]]:
     from zoe_env.leaderboard.suite import TUNING_BASES, load_suite, on_tuning_seeds
 
-    suite = on_tuning_seeds(load_suite(), TUNING_BASES["reward_check"], per_stratum)
-    return [
-        (
-            ep.stratum,
-            suite.case(ep.stratum, ep.case).env_id,
-            dict(suite.case(ep.stratum, ep.case).kwargs),
-            ep.seed,
-        )
-        for ep in suite.episodes()
-    ]
+    return on_tuning_seeds(load_suite(), TUNING_BASES["reward_check"], per_stratum).jobs()
 
 
 def _residual_kwargs(track: str) -> dict[str, Any]:

@@ -50,12 +50,7 @@ TRACK = "feedforward"
 def _episodes(per_stratum: int) -> list[tuple[str, str, dict[str, Any], int]]:
     from zoe_env.leaderboard.suite import TUNING_BASES, load_suite, on_tuning_seeds
 
-    suite = on_tuning_seeds(load_suite(), TUNING_BASES["sensing_headroom"], per_stratum)
-    out = []
-    for ep in suite.episodes():
-        case = suite.case(ep.stratum, ep.case)
-        out.append((ep.stratum, case.env_id, dict(case.kwargs), ep.seed))
-    return out
+    return on_tuning_seeds(load_suite(), TUNING_BASES["sensing_headroom"], per_stratum).jobs()
 
 
 def score_one(job: tuple[str, tuple[str, str, dict[str, Any], int]]) -> dict[str, Any]:

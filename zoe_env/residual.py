@@ -425,11 +425,16 @@ class ScoreShaping:
         self.phi = 1.0
         self._xte_sq, self._steps = 0.0, 0
 
-    def _reference(
+    def _summary(self, metrics: dict[str, Any], reference: bool) -> dict[str, Any]:
+        """Return the episode's summary (``rollout.summarise``) of a task's ``info["metrics"]``, as a dict."""
+        return summarise(self._seed, metrics, 0.0, reference, None).as_dict()
+
+    def replay(
         self, corrections: list[NDArray[np.float32]]
     ) -> tuple[list[float], list[float], dict[str, Any]]:
-        """Drive the episode's reference run with ``corrections`` replayed (then none); return its
-        progress and heading error at each step and its summary (``rollout.summarise``, as a dict)."""
+        """Drive the episode's reference run with ``corrections`` replayed over the base (then none):
+        the ``reward="score"`` reference. Return its progress and heading error at each step and its
+        summary (``rollout.summarise``, as a dict)."""
         env, r = self.reference_env, self.residual
         obs, info = env.reset(seed=self._seed, options={"reference": True})
         r.start(obs)
@@ -445,7 +450,7 @@ class ScoreShaping:
             heading.append(float(info["heading_error"]))
             if terminated or truncated:
                 break
-        return progress, heading, summarise(self._seed, info["metrics"], 0.0, True, None).as_dict()
+        return progress, heading, self._summary(info["metrics"], True)
 
     def _reference_env(self, sim: Any) -> Any:
         import pickle
@@ -460,7 +465,7 @@ class ScoreShaping:
         if sim is not None:
             self.reference_env = self._reference_env(sim)
         self._seed = int(episode_seed)
-        progress, heading, _ = self._reference([])
+        progress, heading, _ = self.replay([])
         self._ref_progress = np.maximum.accumulate(np.asarray(progress))
         self._ref_heading = np.asarray(heading)
         self._corrections = []
@@ -476,7 +481,7 @@ class ScoreShaping:
     def to_reference(self, metrics: dict[str, Any]) -> None:
         """End the run of a paired episode (its ``info["metrics"]``): from now on the steps are
         its reference run's, and each is taken against the run at equal progress."""
-        self._run = summarise(self._seed, metrics, 0.0, False, None).as_dict()
+        self._run = self._summary(metrics, False)
         self._ref_progress = np.maximum.accumulate(np.asarray(self._run_progress))
         self._ref_heading = np.asarray(self._run_heading)
         self.in_reference = True
@@ -504,8 +509,9 @@ class ScoreShaping:
         if self.in_reference:  # a paired episode's reference run, against the agent's own run
             assert self._run is not None
             if done and "metrics" in info:
-                ref = summarise(self._seed, info["metrics"], 0.0, True, None).as_dict()
-                phi = score_episode(self.rule, self.track, self._run, ref).score
+                phi = score_episode(
+                    self.rule, self.track, self._run, self._summary(info["metrics"], True)
+                ).score
             else:
                 phi = self._score(abs(self.deviation(info)), float(self._run["rms_cross_track_m"]))
             reward = self.POINTS * (phi - self.phi)
@@ -518,13 +524,10 @@ class ScoreShaping:
             self._run_progress.append(float(info["progress"]))
             self._run_heading.append(float(info["heading_error"]))
         if done and "metrics" in info and not (self.paired and info["metrics"]["completed"]):
-            if self.paired:  # the run failed: the board scores the failure, whatever its reference
-                run = summarise(self._seed, info["metrics"], 0.0, False, None).as_dict()
-                phi = score_episode(self.rule, self.track, run, run).score
-            else:
-                _, _, reference = self._reference(self._corrections)
-                run = summarise(self._seed, info["metrics"], 0.0, False, None).as_dict()
-                phi = score_episode(self.rule, self.track, run, reference).score
+            run = self._summary(info["metrics"], False)
+            # paired, the run failed: the board scores the failure, whatever its reference
+            reference = run if self.paired else self.replay(self._corrections)[2]
+            phi = score_episode(self.rule, self.track, run, reference).score
         else:
             phi = self._score(abs(self.deviation(info)), math.sqrt(self._xte_sq / self._steps))
         reward = self.POINTS * (phi - self.phi)

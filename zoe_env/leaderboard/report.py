@@ -578,10 +578,10 @@ def to_markdown(report: dict[str, Any], tracks: Sequence[str] | None = None, det
                 "",
                 "Score: 0-100, the mean over strata of bounded per-episode scores (a failure 0). Rank: 1 + "
                 "the entries significantly better (paired bootstrap, Holm-corrected, 95 %); the minimum "
-                f"detectable difference is {t['min_detectable_difference']:.1f} points.",
+                f"detectable difference is {t['min_detectable_difference']:.1f} points"
+                # the README's table (no detail) stays digit for digit the same from a rerun: no timings
+                + (f" (80 % power), {resolution_line(t)}." if detail else "."),
             ]
-            if detail:  # the README's table stays digit for digit the same from a rerun: no timings
-                out[-1] = out[-1][:-1] + f" (80 % power), {resolution_line(t)}."
         if detail and entries:
             out += _markdown_cells(entries, t["pairs"])
     if detail:

@@ -98,16 +98,23 @@ _RESULT_ROOTS = ("zoe_env.leaderboard.runner", "zoe_env.sb3_policies")
 
 
 @functools.cache
+def _package_imports() -> dict[str, set[str]]:
+    """Return the package's import graph, read once a process (read only: shared by every caller)."""
+    from zoe_env import imports
+
+    return imports.import_graph()[0]
+
+
+@functools.cache
 def result_modules() -> tuple[str, ...]:
     """Return the package's modules whose code decides an episode's numbers (:func:`package_hash`)."""
     from zoe_env import imports
     from zoe_env.leaderboard.entries import ALL, baselines_dir
 
-    edges, _ = imports.import_graph()
     roots = set(_RESULT_ROOTS)
     for name in ALL:
         roots |= imports.imported_modules(baselines_dir() / f"{name}.py")
-    return tuple(sorted(imports.reachable(edges, roots)))
+    return tuple(sorted(imports.reachable(_package_imports(), roots)))
 
 
 def _own_modules_hash(path: Path) -> bytes:
@@ -115,8 +122,8 @@ def _own_modules_hash(path: Path) -> bytes:
     :func:`result_modules` (empty for a submission that imports none): its code hash covers them."""
     from zoe_env import imports
 
-    edges, _ = imports.import_graph()
-    extra = sorted(imports.reachable(edges, imports.imported_modules(path)) - set(result_modules()))
+    reached = imports.reachable(_package_imports(), imports.imported_modules(path))
+    extra = sorted(reached - set(result_modules()))
     files = imports.module_files()
     return b"".join(name.encode() + files[name].read_bytes() for name in extra)
 

@@ -139,6 +139,15 @@ class Suite:
         """Return every scored episode, stratum by stratum."""
         return [Episode(s.name, c.name, seed) for s in self.strata.values() for c, seed in s.episodes()]
 
+    def jobs(self) -> list[tuple[str, str, dict[str, Any], int]]:
+        """Return every scored episode as (stratum, env id, kwargs, seed): what a worker process
+        needs to build its env and run it."""
+        out = []
+        for ep in self.episodes():
+            case = self.case(ep.stratum, ep.case)
+            out.append((ep.stratum, case.env_id, dict(case.kwargs), ep.seed))
+        return out
+
     def seeds(self) -> set[int]:
         """Return every seed of the suite, scored or on the stress list."""
         return {seed for s in self.strata.values() for c in s.cases for seed in (*c.seeds, *c.stress)}
