@@ -2,18 +2,22 @@
 # The v2 pilots of agents/README.md, by name: `agents/pilot.sh v2b` (the second: three runs one
 # after another, one core), `agents/pilot.sh v2c` or `v2d` (the third, the fourth: two runs at
 # once, a core each), `agents/pilot.sh v2e` (the fifth: one run), `agents/pilot.sh v2f` (the sixth:
-# two at once), `agents/pilot.sh v2g` (the seventh: one run).
+# two at once), `agents/pilot.sh v2g` (the seventh: one run), `agents/pilot.sh v2h` (the eighth:
+# three seeds at once on the two cores).
 # Resumable: a run cut off continues from its last checkpoint when the script is run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run() {
-  local out=$1; shift
+  seeded 1 "$@"
+}
+seeded() {
+  local seed=$1 out=$2; shift 2
   if [ -f "$out/train.json" ]; then echo "$out: done"; return; fi
   local resume=()
   if python -c "import sys; sys.path.insert(0, 'agents'); from pathlib import Path; from train_residual import latest_checkpoint; sys.exit(latest_checkpoint(Path('$out/checkpoints')) is None)"; then
     resume=(--resume)
   fi
-  zoe train --seed 1 --out "$out" --vec-env dummy --threads 1 --no-progress-bar "${resume[@]}" "$@"
+  zoe train --seed "$seed" --out "$out" --vec-env dummy --threads 1 --no-progress-bar "${resume[@]}" "$@"
 }
 case "${1:-}" in
   v2b)
@@ -52,8 +56,17 @@ case "${1:-}" in
   v2g)
     run runs/v2g_ff_suite_asym_board_s1 --conf sac_asymmetric --env ZoeSuite-v1 --set residual.reward=board
     ;;
+  v2h)
+    pids=()
+    for seed in 1 2 3; do
+      seeded "$seed" "runs/v2h_ff_suite_asym_board_cost_s$seed" --conf sac_asymmetric --env ZoeSuite-v1 \
+        --set residual.reward=board --set residual.correction_cost=1.0 &
+      pids+=($!)
+    done
+    for pid in "${pids[@]}"; do wait "$pid"; done
+    ;;
   *)
-    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e|v2f|v2g" >&2
+    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e|v2f|v2g|v2h" >&2
     exit 2
     ;;
 esac
