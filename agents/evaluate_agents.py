@@ -132,6 +132,44 @@ def part_effect(
     }
 
 
+def pass_rule(
+    per_seed: dict[str, np.ndarray], base: np.ndarray, labels: list[str], resamples: int = 4000, seed: int = 0
+) -> dict[str, Any]:
+    """Return a configuration's verdict by the pass rule, against its base on the same episodes.
+
+    ``per_seed`` maps a training seed's run to its episode scores and ``base`` holds the base's
+    (in [0, 1], in the order of ``labels``). It passes when the mean over strata of (agent -
+    base), pooled over seeds, has its paired 95 % CI above 0 and no stratum's paired CI lies
+    wholly below 0; each CI is :func:`part_effect`'s bootstrap over seeds and episodes.
+    """
+    overall = part_effect({r: (base, s) for r, s in per_seed.items()}, labels, resamples, seed)
+    strata: dict[str, dict[str, Any]] = {}
+    for stratum in dict.fromkeys(labels):
+        idx = [i for i, label in enumerate(labels) if label == stratum]
+        effect = part_effect(
+            {r: (base[idx], s[idx]) for r, s in per_seed.items()}, [stratum] * len(idx), resamples, seed
+        )
+        strata[stratum] = {"mean": effect["mean"], "ci95": effect["ci95"]}
+    below = [st for st, e in strata.items() if e["ci95"][1] < 0.0]
+    reasons = []
+    if not overall["ci95"][0] > 0.0:
+        reasons.append(
+            f"the mean over strata's paired 95 % CI [{overall['ci95'][0]:+.1f}, "
+            f"{overall['ci95'][1]:+.1f}] is not above 0"
+        )
+    if below:
+        reasons.append("wholly below the base on " + ", ".join(below))
+    return {
+        "seeds": len(per_seed),
+        "episodes": len(labels),
+        "mean": overall["mean"],
+        "ci95": overall["ci95"],
+        "strata": strata,
+        "passes": not reasons,
+        "why": "; ".join(reasons) if reasons else "passes",
+    }
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the evaluation, print and write the report; return it."""
     from zoe_env.leaderboard import report as rep
@@ -262,6 +300,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         base_scores = entry_scores(base, track)
         spread = seed_spread(per_seed, labels)
         diffs = {run: paired(run, s, base, base_scores) for run, s in per_seed.items()}
+        verdict = pass_rule(per_seed, base_scores, labels)
         track_report = report["tracks"][track]
         cells = {e["entry"]: e for e in track_report["entries"]}
         out["groups"][name] = {
@@ -270,6 +309,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "base_score": cells[base]["score"],
             **spread,
             "paired_with_base": diffs,
+            "pass_rule": verdict,
             "strata": {
                 e: {
                     st: {k: c[k] for k in ("score", "ci95", "mean_abs_final_heading_error_deg")}
@@ -311,6 +351,20 @@ def _markdown(out: dict[str, Any]) -> str:
             f"IQM {g['iqm']:.1f}; {g['score']:.1f} [{g['ci95'][0]:.1f}, {g['ci95'][1]:.1f}] |",
             "",
         ]
+        v = g.get("pass_rule")
+        if v is not None:
+            lines += [
+                f"Pass rule, {v['seeds']} seeds x {v['episodes']} episodes, agent - base "
+                "with its paired 95 % CI: "
+                f"{_diff({'diff': v['mean'], 'ci95': v['ci95']})} over strata; "
+                + ", ".join(
+                    f"{st} {_diff({'diff': e['mean'], 'ci95': e['ci95']})}" for st, e in v["strata"].items()
+                )
+                + f". **{'passes' if v['passes'] else 'fails'}**"
+                + ("" if v["passes"] else f": {v['why']}")
+                + ".",
+                "",
+            ]
         strata = list(next(iter(g["strata"].values())))
         entries = list(g["strata"])
         lines.append("| stratum | " + " | ".join(entries) + " |")

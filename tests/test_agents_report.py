@@ -47,6 +47,27 @@ def test_the_bootstrap_resamples_seeds_as_well_as_episodes() -> None:
     assert one["ci95"] == pytest.approx([100.0, 100.0])
 
 
+def test_the_pass_rule_needs_the_pooled_gain_above_zero_and_no_stratum_wholly_below() -> None:
+    rng = np.random.default_rng(3)
+    labels = ["a"] * 12 + ["b"] * 12
+    base = rng.uniform(0.3, 0.7, 24)
+    noise = {f"s{k}": rng.normal(0.0, 0.01, 24) for k in range(3)}
+    better = {k: base + 0.05 + n for k, n in noise.items()}
+    verdict = ev.pass_rule(better, base, labels)
+    assert verdict["passes"], verdict
+    assert verdict["mean"] == pytest.approx(5.0, abs=1.0)
+    assert set(verdict["strata"]) == {"a", "b"} and verdict["seeds"] == 3 and verdict["episodes"] == 24
+    # a larger gain on one stratum does not buy a loss on the other
+    lopsided = {k: base + np.where(np.arange(24) < 12, 0.20, -0.05) + n for k, n in noise.items()}
+    verdict = ev.pass_rule(lopsided, base, labels)
+    assert verdict["ci95"][0] > 0 and not verdict["passes"]
+    assert "wholly below the base on b" in verdict["why"]
+    # the base itself ties: a CI that holds 0 does not pass
+    same = {k: base + n for k, n in noise.items()}
+    verdict = ev.pass_rule(same, base, labels)
+    assert not verdict["passes"] and "not above 0" in verdict["why"]
+
+
 def test_groups_and_ablations_are_parsed_or_refused_by_name() -> None:
     assert ev._groups(["ff=runs/a,runs/b"]) == {"ff": [ev.Path("runs/a"), ev.Path("runs/b")]}
     with pytest.raises(SystemExit, match="NAME=RUN"):
