@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from zoe_env.geometry import ZOE
+from zoe_env.interface import RoverState
 from zoe_env.kinematics import roll_inferred_height
 from zoe_env.sensors import (
     PROFILES,
@@ -189,6 +190,47 @@ def test_a_generator_gives_the_same_draws_whatever_the_truth():
     assert a._steer_offset == b._steer_offset and a._roll_offset == b._roll_offset
     assert a._odometry_scale == b._odometry_scale
     assert a._bias == b._bias  # the bias walked the same way too
+
+
+class _Compass(SensorModel):
+    """A sensor model with one more noise, a compass-like error on the yaw, drawn from ``draw``."""
+
+    def __init__(self, config: SensingConfig, dt: float, own: bool) -> None:
+        super().__init__(config, dt)
+        self.own = own
+
+    def _reading(self, raw, wheel_rates, first):
+        z = self.own_stream("compass").standard_normal() if self.own else self._rng.standard_normal()
+        state = super()._reading(raw, wheel_rates, first)
+        return replace(state, yaw=state.yaw + 0.01 * float(z))
+
+
+def _compass_run(own: bool, seed: int):
+    model = _Compass(ROVER, DT, own)
+    raws = _trace(150, speed=0.5, yaw_rate=0.05, steer=0.02)
+    return [model.reset(raws[0], np.random.default_rng(seed)), *(model.read(r) for r in raws[1:])]
+
+
+def test_a_noise_on_its_own_stream_moves_no_other_draw():
+    _, plain = _run(ROVER, _trace(150, speed=0.5, yaw_rate=0.05, steer=0.02), seed=4)
+    own = _compass_run(own=True, seed=4)
+    shared = _compass_run(own=False, seed=4)
+    rest = [f for f in RoverState.__dataclass_fields__ if f != "yaw"]
+    # every other field, bit for bit, and the new noise is there
+    assert all(getattr(a, f) == getattr(b, f) for a, b in zip(plain, own, strict=True) for f in rest)
+    assert any(a.yaw != b.yaw for a, b in zip(plain, own, strict=True))
+    # drawn from the shared stream instead, the same noise moves the others' draws
+    assert any(getattr(a, f) != getattr(b, f) for a, b in zip(plain, shared, strict=True) for f in rest)
+    # the same seed gives the same draws; another seed, or another name, others
+    assert [s.yaw for s in own] == [s.yaw for s in _compass_run(own=True, seed=4)]
+    assert [s.yaw for s in own] != [s.yaw for s in _compass_run(own=True, seed=5)]
+    model = SensorModel(ROVER, DT)
+    model.reset(_trace(1)[0], np.random.default_rng(4))
+    assert model.own_stream("compass").standard_normal() != model.own_stream("sun").standard_normal()
+    with pytest.raises(ValueError, match="non-empty string"):
+        model.own_stream("")
+    with pytest.raises(RuntimeError, match="before reset"):
+        SensorModel(ROVER, DT).own_stream("compass")
 
 
 def test_the_sensing_module_does_not_import_mujoco():

@@ -22,6 +22,7 @@ from the generator passed to :meth:`SensorModel.reset` and from nothing else.
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
@@ -42,6 +43,8 @@ __all__ = [
 ]
 
 _DEG = math.pi / 180.0
+# the spawn key's level for SensorModel.own_stream's children: SeedSequence.spawn() counts from 0
+_OWN_STREAMS = 0x6F776E
 _HOUR = 3600.0
 
 
@@ -291,6 +294,7 @@ class SensorModel:
         """
         cfg = self.config
         self._rng = rng
+        self._own_streams: dict[str, np.random.Generator] = {}
         offsets = rng.standard_normal(7)
         self._steer_offset = (cfg.steer_offset * offsets[0], cfg.steer_offset * offsets[1])
         self._roll_offset = cfg.roll_offset * offsets[2]
@@ -307,6 +311,28 @@ class SensorModel:
         self._next_heading_fix = cfg.heading_fix_period if cfg.heading_fix_period > 0.0 else math.inf
         self._next_position_fix = cfg.position_fix_period if cfg.position_fix_period > 0.0 else math.inf
         return self._reading(raw, (0.0, 0.0, 0.0, 0.0), first=True)
+
+    def own_stream(self, name: str) -> np.random.Generator:
+        """Return the episode's own generator for the noise ``name``, the same one all episode.
+
+        A child of the sensing stream's seed keyed by the name (``numpy.random.SeedSequence``'s
+        spawn key): a noise that draws from it shifts no other draw, the shared stream's included,
+        and one seed gives it the same draws whatever the other noises draw. The errors above
+        predate it and keep the shared stream, so their draws stay the published ones.
+        """
+        if self._rng is None:
+            raise RuntimeError("SensorModel.own_stream() before reset()")
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"a noise's stream is named by a non-empty string, got {name!r}")
+        stream = self._own_streams.get(name)
+        if stream is None:
+            parent = self._rng.bit_generator.seed_seq
+            if not isinstance(parent, np.random.SeedSequence):
+                raise TypeError("the sensing stream must be built from a numpy.random.SeedSequence")
+            key = (*parent.spawn_key, _OWN_STREAMS, zlib.crc32(name.encode("utf-8")))
+            stream = np.random.default_rng(np.random.SeedSequence(parent.entropy, spawn_key=key))
+            self._own_streams[name] = stream
+        return stream
 
     def read(self, raw: RawReading) -> RoverState:
         """Return the rover's reading after one more control step, ending at ``raw``."""
