@@ -18,6 +18,8 @@ from zoe_env.controllers import Kinematic3D
 from zoe_env.interface import CONTROL_PERIOD
 from zoe_env.residual import TURN_PATTERN, TerrainGate, combine
 
+LEADERBOARD = "more"  # scored with zoe leaderboard --all ("default": always, and published)
+
 TRACKS = ("path_following",)  # it steers by the heading error
 GAIN = 20.0  # per rad of heading error
 SCALE = 0.25  # each wheel's rate by at most ±25 %

@@ -9,6 +9,8 @@ from __future__ import annotations
 from zoe_env.controllers import HeadingPI
 from zoe_env.interface import CONTROL_PERIOD
 
+LEADERBOARD = "default"  # zoe leaderboard scores and publishes it ("more": with --all only)
+
 TRACKS = ("path_following",)  # it steers by the heading error
 KP = 1.0  # 1/s, the best of its tuning table
 KI = 0.0  # 1/s²

@@ -5,6 +5,8 @@ from __future__ import annotations
 from zoe_env.controllers import Kinematic2D
 from zoe_env.interface import CONTROL_PERIOD
 
+LEADERBOARD = "default"  # zoe leaderboard scores and publishes it ("more": with --all only)
+
 # It reads the command, steer, roll, pitch and wheel rates alone: its path-following episodes are
 # its feedforward ones, run once and scored on both tracks.
 FEEDFORWARD_FIELDS_ONLY = True

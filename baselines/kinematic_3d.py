@@ -5,6 +5,8 @@ from __future__ import annotations
 from zoe_env.controllers import Kinematic3D
 from zoe_env.interface import CONTROL_PERIOD
 
+LEADERBOARD = "default"  # zoe leaderboard scores and publishes it ("more": with --all only)
+
 FEEDFORWARD_FIELDS_ONLY = True  # it reads no heading or cross-track error
 
 

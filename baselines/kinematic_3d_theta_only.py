@@ -5,6 +5,8 @@ from __future__ import annotations
 from zoe_env.controllers import Kinematic3D
 from zoe_env.interface import CONTROL_PERIOD
 
+LEADERBOARD = "more"  # scored with zoe leaderboard --all ("default": always, and published)
+
 FEEDFORWARD_FIELDS_ONLY = True
 
 

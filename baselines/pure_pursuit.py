@@ -9,6 +9,8 @@ from __future__ import annotations
 from zoe_env.controllers import PurePursuit
 from zoe_env.interface import CONTROL_PERIOD
 
+LEADERBOARD = "default"  # zoe leaderboard scores and publishes it ("more": with --all only)
+
 TRACKS = ("path_following",)  # it steers by the heading and cross-track errors
 LOOKAHEAD = 3.0  # m, the best of its tuning table
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 from zoe_env.controllers import Stanley
 from zoe_env.interface import CONTROL_PERIOD
 
+LEADERBOARD = "default"  # zoe leaderboard scores and publishes it ("more": with --all only)
+
 TRACKS = ("path_following",)  # it steers by the heading and cross-track errors
 GAIN = 0.05  # 1/s, the best of its tuning table
 

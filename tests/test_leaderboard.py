@@ -170,6 +170,27 @@ def test_the_shipped_entries_and_their_declarations():
     ) == ("path_following",)
 
 
+def test_a_baseline_is_registered_by_its_own_files_declaration_without_running_it(tmp_path):
+    # the shipped set: the published five, and three more with --all
+    assert set(DEFAULT) == {"kinematic_2d", "kinematic_3d", "heading_pi", "pure_pursuit", "stanley"}
+    assert set(ALL) - set(DEFAULT) == {"kinematic_3d_theta_only", "kinematic_3d_s_only", "heading_loop"}
+    (tmp_path / "shown.py").write_text('LEADERBOARD = "default"\ndef make_policy(o, a):\n    return None\n')
+    (tmp_path / "extra.py").write_text('LEADERBOARD = "more"\n')
+    (tmp_path / "helper.py").write_text("import sys\n")
+    loud = tmp_path / "loud.py"
+    loud.write_text(f'open({str(tmp_path / "touched")!r}, "w")\nLEADERBOARD = "default"\n')
+    from zoe_env.leaderboard.entries import declared_entries
+
+    assert declared_entries(tmp_path) == {"extra": "more", "loud": "default", "shown": "default"}
+    assert not (tmp_path / "touched").exists()  # read, never run
+    (tmp_path / "bad.py").write_text('LEADERBOARD = "published"\n')
+    with pytest.raises(ValueError, match=r"bad\.py: LEADERBOARD must be one of \('default', 'more'\)"):
+        declared_entries(tmp_path)
+    (tmp_path / "bad.py").write_text("LEADERBOARD = KIND\n")
+    with pytest.raises(ValueError, match="as a plain string, got KIND"):
+        declared_entries(tmp_path)
+
+
 def test_a_submission_without_make_policy_is_refused_when_parsed(tmp_path):
     bad = tmp_path / "empty.py"
     bad.write_text("POLICY = None\n")

@@ -8,17 +8,26 @@ file, or an ``sb3:`` spec).
 
 from __future__ import annotations
 
+import ast
 import importlib.util
 from importlib import metadata
 from pathlib import Path
 from types import ModuleType
 
-__all__ = ["ALL", "DEFAULT", "baselines_dir", "default_specs", "is_baseline", "load_baseline"]
+__all__ = [
+    "ALL",
+    "DEFAULT",
+    "LEADERBOARD_KINDS",
+    "baselines_dir",
+    "declared_entries",
+    "default_specs",
+    "is_baseline",
+    "load_baseline",
+]
 
-# What `zoe leaderboard` scores with no arguments, and what --all adds.
-DEFAULT = ("kinematic_2d", "kinematic_3d", "heading_pi", "pure_pursuit", "stanley")
-ALL = (*DEFAULT, "kinematic_3d_theta_only", "kinematic_3d_s_only", "heading_loop")
 ENTRY_POINT_GROUP = "zoe_env.entries"
+# a baseline file's LEADERBOARD: "default", scored by `zoe leaderboard` and published; "more", with --all
+LEADERBOARD_KINDS = ("default", "more")
 
 
 def baselines_dir() -> Path:
@@ -28,6 +37,36 @@ def baselines_dir() -> Path:
         if (candidate / "kinematic_3d.py").is_file():
             return candidate
     raise FileNotFoundError(f"the leaderboard baselines were not found next to {here}; reinstall zoe-env")
+
+
+def declared_entries(folder: Path) -> dict[str, str]:
+    """Return each ``folder/*.py``'s ``LEADERBOARD`` declaration by entry name, read without running it.
+
+    A file without one is not an entry (``tune.py``); a declaration that is not a string of
+    :data:`LEADERBOARD_KINDS` raises ValueError naming the file.
+    """
+    out: dict[str, str] = {}
+    for path in sorted(folder.glob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in tree.body:
+            targets = node.targets if isinstance(node, ast.Assign) else []
+            if not any(isinstance(t, ast.Name) and t.id == "LEADERBOARD" for t in targets):
+                continue
+            assert isinstance(node, ast.Assign)
+            value = node.value.value if isinstance(node.value, ast.Constant) else None
+            if value not in LEADERBOARD_KINDS:
+                raise ValueError(
+                    f"{path}: LEADERBOARD must be one of {LEADERBOARD_KINDS} as a plain string, "
+                    f"got {ast.unparse(node.value)}"
+                )
+            out[path.stem] = str(value)
+    return out
+
+
+# What `zoe leaderboard` scores with no arguments, and what --all adds: the baselines' own files say.
+_DECLARED = declared_entries(baselines_dir())
+DEFAULT = tuple(name for name, kind in _DECLARED.items() if kind == "default")
+ALL = (*DEFAULT, *(name for name, kind in _DECLARED.items() if kind == "more"))
 
 
 def is_baseline(spec: str) -> bool:
