@@ -171,9 +171,10 @@ def test_the_shipped_entries_and_their_declarations():
 
 
 def test_a_baseline_is_registered_by_its_own_files_declaration_without_running_it(tmp_path):
-    # the shipped set: the published five, and three more with --all
-    assert set(DEFAULT) == {"kinematic_2d", "kinematic_3d", "heading_pi", "pure_pursuit", "stanley"}
-    assert set(ALL) - set(DEFAULT) == {"kinematic_3d_theta_only", "kinematic_3d_s_only", "heading_loop"}
+    # the shipped files' declarations: the published five, and three more with --all (a new file
+    # joins either set by its declaration alone)
+    assert {"kinematic_2d", "kinematic_3d", "heading_pi", "pure_pursuit", "stanley"} <= set(DEFAULT)
+    assert {"kinematic_3d_theta_only", "kinematic_3d_s_only", "heading_loop"} <= set(ALL) - set(DEFAULT)
     (tmp_path / "shown.py").write_text('LEADERBOARD = "default"\ndef make_policy(o, a):\n    return None\n')
     (tmp_path / "extra.py").write_text('LEADERBOARD = "more"\n')
     (tmp_path / "helper.py").write_text("import sys\n")
