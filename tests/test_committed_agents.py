@@ -1,4 +1,4 @@
-"""The trained agents committed under agents/NAME/: each loads, acts on its base's track, and is what
+"""The trained agents committed under agents/, one folder each: each loads, acts on its base's track, and is what
 its training record says it is."""
 
 from __future__ import annotations
