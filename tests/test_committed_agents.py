@@ -1,5 +1,5 @@
-"""The trained agents committed under agents/, one folder each: each loads, acts on its base's track, and is what
-its training record says it is."""
+"""The trained agents committed under agents/, one folder each: each loads, acts on its base's
+track, and is what its training record says it is."""
 
 from __future__ import annotations
 
