@@ -416,3 +416,18 @@ def test_geometry_validation():
 def test_kinematics_does_not_import_mujoco():
     code = "import sys, zoe_env.kinematics, zoe_env.geometry; sys.exit('mujoco' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_a_point_into_a_frame_and_out_again_is_itself_and_the_frame_turns_as_its_yaw():
+    frame = (2.0, -1.0, math.pi / 2)  # at (2, -1), its x axis along the outer y
+    assert kin.into_frame(frame, 2.0, 0.0) == pytest.approx((1.0, 0.0), abs=1e-12)
+    assert kin.into_frame(frame, 1.0, -1.0) == pytest.approx((0.0, 1.0), abs=1e-12)
+    assert kin.out_of_frame(frame, 0.0, 1.0) == pytest.approx((1.0, -1.0), abs=1e-12)
+    rng = np.random.default_rng(0)
+    for x0, y0, yaw0, x, y in rng.uniform(-10.0, 10.0, (50, 5)):
+        f = (float(x0), float(y0), float(yaw0))
+        back = kin.out_of_frame(f, *kin.into_frame(f, float(x), float(y)))
+        assert back == pytest.approx((x, y), abs=1e-9)
+        # a distance is the same in both frames
+        px, py = kin.into_frame(f, float(x), float(y))
+        assert math.hypot(px, py) == pytest.approx(math.hypot(x - x0, y - y0), rel=1e-12)

@@ -38,7 +38,9 @@ __all__ = [
     "body_angles_from_matrix",
     "body_rotation",
     "compensated_steer_angles",
+    "into_frame",
     "nominal_steer_angle",
+    "out_of_frame",
     "roll_inferred_height",
     "slope_scale",
     "wheel_contact_points",
@@ -52,6 +54,21 @@ __all__ = [
 def wrap_angle(angle: float) -> float:
     """Return ``angle`` wrapped to [-π, π)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def into_frame(frame: tuple[float, float, float], x: float, y: float) -> tuple[float, float]:
+    """Return the point (x, y) seen from the planar frame whose pose (x0, y0, yaw0) is ``frame``."""
+    x0, y0, yaw0 = frame
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    dx, dy = x - x0, y - y0
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def out_of_frame(frame: tuple[float, float, float], x: float, y: float) -> tuple[float, float]:
+    """Return the point (x, y) of the planar frame ``frame`` (x0, y0, yaw0) in the frame it is posed in."""
+    x0, y0, yaw0 = frame
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    return x0 + c * x - s * y, y0 + s * x + c * y
 
 
 # A9: below this summed height difference (m) of the two sides, Algorithm 1

@@ -31,7 +31,7 @@ import numpy as np
 
 from zoe_env.geometry import ZOE, RoverGeometry
 from zoe_env.interface import RoverState
-from zoe_env.kinematics import roll_inferred_height, wrap_angle
+from zoe_env.kinematics import into_frame, out_of_frame, roll_inferred_height, wrap_angle
 
 __all__ = [
     "PROFILES",
@@ -416,10 +416,8 @@ class SensorModel:
 
     def _true_odometry_pose(self, raw: RawReading) -> tuple[float, float, float]:
         """Return the true pose in the odometry frame (the true pose at reset)."""
-        x0, y0, yaw0 = self._origin
-        c, s = math.cos(yaw0), math.sin(yaw0)
-        dx, dy = raw.x - x0, raw.y - y0
-        return c * dx + s * dy, -s * dx + c * dy, wrap_angle(raw.yaw - yaw0)
+        x, y = into_frame(self._origin, raw.x, raw.y)
+        return x, y, wrap_angle(raw.yaw - self._origin[2])
 
     def _dead_reckon(
         self, yaw: float, pitch: float, steer: tuple[float, float], wheel_rates: tuple[float, ...]
@@ -444,14 +442,13 @@ class SensorModel:
         cfg = self.config
         if self._time + 1e-9 < min(self._next_heading_fix, self._next_position_fix):
             return x, y, yaw
-        mx, my, myaw = self.map_pose
         x0, y0, yaw0 = self._origin
         # the true pose and the odometry frame's origin in the world frame
-        cm, sm = math.cos(myaw), math.sin(myaw)
-        wx, wy = mx + cm * raw.x - sm * raw.y, my + sm * raw.x + cm * raw.y
-        ox, oy, oyaw = mx + cm * x0 - sm * y0, my + sm * x0 + cm * y0, myaw + yaw0
+        wx, wy = out_of_frame(self.map_pose, raw.x, raw.y)
+        ox, oy = out_of_frame(self.map_pose, x0, y0)
+        oyaw = self.map_pose[2] + yaw0
         if self._time + 1e-9 >= self._next_heading_fix:
-            measured = myaw + raw.yaw + cfg.heading_fix_noise * z[0]
+            measured = self.map_pose[2] + raw.yaw + cfg.heading_fix_noise * z[0]
             yaw = wrap_angle(measured - oyaw)
             # the strapdown attitude takes the fix's heading
             a = self._attitude
@@ -459,8 +456,7 @@ class SensorModel:
             self._next_heading_fix += cfg.heading_fix_period
         if self._time + 1e-9 >= self._next_position_fix:
             fx, fy = wx + cfg.position_fix_noise * z[1], wy + cfg.position_fix_noise * z[2]
-            co, so = math.cos(oyaw), math.sin(oyaw)
-            self._x, self._y = co * (fx - ox) + so * (fy - oy), -so * (fx - ox) + co * (fy - oy)
+            self._x, self._y = into_frame((ox, oy, oyaw), fx, fy)
             x, y = self._x, self._y
             self._next_position_fix += cfg.position_fix_period
         return x, y, yaw
@@ -494,6 +490,5 @@ class SensorModel:
 
     def world_pose(self, raw: RawReading) -> tuple[float, float, float]:
         """Return the true pose (x, y, yaw) of ``raw`` in the world frame."""
-        mx, my, myaw = self.map_pose
-        cm, sm = math.cos(myaw), math.sin(myaw)
-        return mx + cm * raw.x - sm * raw.y, my + sm * raw.x + cm * raw.y, wrap_angle(myaw + raw.yaw)
+        wx, wy = out_of_frame(self.map_pose, raw.x, raw.y)
+        return wx, wy, wrap_angle(self.map_pose[2] + raw.yaw)

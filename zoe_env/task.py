@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from zoe_env.interface import RoverState, TaskSignals
-from zoe_env.kinematics import wrap_angle
+from zoe_env.kinematics import into_frame, wrap_angle
 
 __all__ = [
     "FAILURES",
@@ -99,10 +99,8 @@ class ArcPath:
 
 def _errors(path: ArcPath, origin: tuple[float, float, float], x: float, y: float, yaw: float) -> PathErrors:
     """Return ``path``'s errors of a pose, the path starting at ``origin`` (x, y, yaw) along its heading."""
-    x0, y0, yaw0 = origin
-    c, s = math.cos(yaw0), math.sin(yaw0)
-    dx, dy = x - x0, y - y0
-    return path.errors(c * dx + s * dy, -s * dx + c * dy, yaw - yaw0)
+    px, py = into_frame(origin, x, y)
+    return path.errors(px, py, yaw - origin[2])
 
 
 @dataclass(frozen=True)
