@@ -39,7 +39,7 @@ FLOORS = {
     # chosen grid (12.5 cm) >= 1.5x the steps/s of the same env at 10 cm, side by side
     "overhead_ratio": 1.10,
     "grid_speedup": 1.5,
-    "overhead_ratio_kinematic3d": 1.12,
+    "overhead_ratio_kinematic_3d": 1.12,
     "algorithm1_us": 60.0,
     "reset_ms": 50.0,
     "two_process_scaling": 1.7,
@@ -328,8 +328,8 @@ def run(quick: bool, full: bool, scaling: bool = True) -> dict[str, Any]:
     truthful = ZoeEnv(terrain="rough", info_truth=True)  # every drive resets it with its own seed
     res["raw_and_env_per_preset"]["rough, info_truth=True"] = overhead(truthful, seconds, repeats)
     rough = ZoeEnv(terrain="rough")
-    res["kinematic3d_in_loop"] = overhead(rough, seconds, repeats, Kinematic3D.for_env(rough))
-    res["kinematic3d_in_loop_info_truth_on"] = overhead(
+    res["kinematic_3d_in_loop"] = overhead(rough, seconds, repeats, Kinematic3D.for_env(rough))
+    res["kinematic_3d_in_loop_info_truth_on"] = overhead(
         truthful, seconds, repeats, Kinematic3D.for_env(truthful)
     )
     res["ant_v5"] = overhead(gym.make("Ant-v5"), seconds, repeats)
@@ -391,13 +391,13 @@ def floors(res: dict[str, Any]) -> list[tuple[str, float, float, bool]]:
         ("overhead ratio, rough, info_truth=True (<=)", truthful["overhead_ratio"], FLOORS["overhead_ratio"]),
         (
             "overhead ratio with Kinematic3D (<=)",
-            res["kinematic3d_in_loop"]["overhead_ratio"],
-            FLOORS["overhead_ratio_kinematic3d"],
+            res["kinematic_3d_in_loop"]["overhead_ratio"],
+            FLOORS["overhead_ratio_kinematic_3d"],
         ),
         (
             "overhead ratio with Kinematic3D, info_truth=True (<=)",
-            res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"],
-            FLOORS["overhead_ratio_kinematic3d"],
+            res["kinematic_3d_in_loop_info_truth_on"]["overhead_ratio"],
+            FLOORS["overhead_ratio_kinematic_3d"],
         ),
         (
             "ZoeRough-v1 12.5 cm grid / 10 cm, steps/s (>=)",
@@ -437,8 +437,8 @@ def table(res: dict[str, Any]) -> str:
     ]
     for name, r in {
         **res["raw_and_env_per_preset"],
-        "rough + Kinematic3D": res["kinematic3d_in_loop"],
-        "  the same, truth on": res["kinematic3d_in_loop_info_truth_on"],
+        "rough + Kinematic3D": res["kinematic_3d_in_loop"],
+        "  the same, truth on": res["kinematic_3d_in_loop_info_truth_on"],
         "Ant-v5 (peer)": res["ant_v5"],
     }.items():
         lines.append(
@@ -452,7 +452,7 @@ def table(res: dict[str, Any]) -> str:
         f"({g['real_time_factor']:.1f}x real time) against {g['fine_m'] * 100:g} cm "
         f"{g['fine_env_step_per_s']:.0f}: {g['speedup']:.2f}x side by side"
     )
-    k3d = res["kinematic3d_in_loop"]
+    k3d = res["kinematic_3d_in_loop"]
     lines.append(
         f"Kinematic3D.predict in the loop: {k3d['policy_us_per_step']:.0f} us/step, "
         f"{k3d['policy_share_of_ratio']:.3f} of its overhead ratio"

@@ -56,9 +56,9 @@ def test_benchmark_runner_quick(tmp_path):
     assert spread["steps"] >= 100 and spread["step_cv"] > 0 and spread["collision_cv"] > 0
     assert res["vector_scaling_info_truth_on"]["env_kwargs"] == {"info_truth": True}
     assert "rough, info_truth=True" in res["raw_and_env_per_preset"]
-    assert res["kinematic3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
+    assert res["kinematic_3d_in_loop_info_truth_on"]["overhead_ratio"] > 0
     # the controller's part of its overhead ratio is measured, and is part of it
-    k3d = res["kinematic3d_in_loop"]
+    k3d = res["kinematic_3d_in_loop"]
     assert k3d["policy_us_per_step"] > 0 and 0 < k3d["policy_share_of_ratio"] < k3d["overhead_ratio"]
     share = 1e-6 * k3d["policy_us_per_step"] * k3d["env_step_per_s"] * k3d["overhead_ratio"]
     assert k3d["policy_share_of_ratio"] == approx(share)
