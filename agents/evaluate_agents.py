@@ -202,6 +202,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--workers", type=int)
     p.add_argument("--json", help="write the report as JSON")
     p.add_argument("--markdown", help="write the report as Markdown")
+    p.add_argument(
+        "--readme",
+        help="also put the Markdown in this file's generated block (agents/README.md's), between "
+        "the begin and end lines",
+    )
     args = p.parse_args(argv)
     groups = _groups(args.group)
     ablations = {Path(ref): runs for ref, runs in _groups(args.ablation).items()}
@@ -324,7 +329,32 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     if args.markdown:
         Path(args.markdown).write_text(text + "\n", encoding="utf-8")
+    if args.readme:
+        write_block(Path(args.readme), text)
     return out
+
+
+README_BEGIN = "<!-- agents/evaluate_agents.py --readme: begin -->"
+README_END = "<!-- agents/evaluate_agents.py --readme: end -->"
+
+
+def readme_block(path: Path) -> str:
+    """Return the generated block of ``path`` (between :data:`README_BEGIN` and :data:`README_END`)."""
+    text = path.read_text(encoding="utf-8")
+    begin, end = text.find(README_BEGIN), text.find(README_END)
+    if begin < 0 or end < begin:
+        raise SystemExit(
+            f"{path} has no generated block: expected the line {README_BEGIN!r}, then {README_END!r}"
+        )
+    return text[begin + len(README_BEGIN) : end].strip("\n")
+
+
+def write_block(path: Path, markdown: str) -> None:
+    """Replace the generated block of ``path`` by ``markdown``."""
+    readme_block(path)  # refuses a file without the block
+    text = path.read_text(encoding="utf-8")
+    head, tail = text.split(README_BEGIN, 1)[0], text.split(README_END, 1)[1]
+    path.write_text(f"{head}{README_BEGIN}\n{markdown}\n{README_END}{tail}", encoding="utf-8")
 
 
 def _diff(d: dict[str, Any]) -> str:

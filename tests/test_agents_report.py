@@ -194,3 +194,17 @@ def test_the_sensing_headroom_reads_each_configurations_paired_difference_from_r
         assert table[name]["vs_rover"]["diff"] == pytest.approx(diff)
         low, high = table[name]["vs_rover"]["ci"]
         assert low == pytest.approx(diff) and high == pytest.approx(diff)  # the same shift on every episode
+
+
+def test_the_readme_block_is_replaced_whole_and_a_file_without_one_is_refused(tmp_path):
+    page = tmp_path / "README.md"
+    page.write_text(f"# Agents\n\n{ev.README_BEGIN}\nold table\n{ev.README_END}\n\nafter\n")
+    ev.write_block(page, "| new | table |")
+    assert ev.readme_block(page) == "| new | table |"
+    assert page.read_text().startswith("# Agents\n\n") and page.read_text().endswith(
+        f"{ev.README_END}\n\nafter\n"
+    )
+    bare = tmp_path / "bare.md"
+    bare.write_text("no block\n")
+    with pytest.raises(SystemExit, match="no generated block"):
+        ev.write_block(bare, "x")
