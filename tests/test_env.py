@@ -174,6 +174,17 @@ def test_out_of_range_actions_are_clipped_before_the_reward():
         assert math.isfinite(ra[1])
 
 
+def test_the_task_gets_the_policys_clipped_action_and_the_backend_its_rates():
+    from zoe_env.geometry import ZOE
+
+    env = ZoeEnv(terrain="flat")
+    env.reset(seed=0)
+    action = [0.1, -0.3, 0.7, 5.0]
+    env.step(np.array(action))
+    assert env._last_action == [0.1, -0.3, 0.7, 1.0]  # the task's action: the policy's, clipped
+    np.testing.assert_array_equal(env.data.ctrl, np.array([0.1, -0.3, 0.7, 1.0]) * ZOE.wheel_rate_limit)
+
+
 def test_invalid_actions_can_be_rejected_and_reported():
     env = ZoeEnv(terrain="flat", reject_invalid_actions=True)
     env.reset(seed=0)

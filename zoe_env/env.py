@@ -151,14 +151,14 @@ class RoverEnv(gym.Env[FloatArray, NDArray[np.float32]]):
             raise RuntimeError("call reset() before step(): the episode has ended or never started")
         rejected = None
         try:
-            rates, clipped = interface.action_to_wheel_rates(action)
+            scaled, clipped = interface.checked_action(action)  # the action in [-1, 1], once
         except ValueError as err:
             if not self.reject_invalid_actions or "shape" in str(err):
                 raise
             rejected = str(err)
             clipped = False
-            rates = np.asarray(self._last_action) * ZOE.wheel_rate_limit
-        scaled = (rates / ZOE.wheel_rate_limit).tolist()
+            scaled = list(self._last_action)
+        rates = np.array(scaled) * ZOE.wheel_rate_limit
         try:
             reading = self.backend.step(rates)
         except BackendFault as fault:

@@ -49,6 +49,7 @@ __all__ = [
     "TaskSignals",
     "action_space",
     "action_to_wheel_rates",
+    "checked_action",
     "field_slice",
     "obs_size",
     "observation",
@@ -393,10 +394,15 @@ def field_slice(name: str, track: str = DEFAULT_TRACK) -> slice:
 
 
 def action_to_wheel_rates(action: ArrayLike, geometry: RoverGeometry = ZOE) -> tuple[FloatArray, bool]:
-    """Return (wheel rates (rad/s), clipped) for an action in [-1, 1]^4.
+    """Return (wheel rates (rad/s), clipped) for an action in [-1, 1]^4, checked by :func:`checked_action`."""
+    values, clipped = checked_action(action)
+    return np.array(values) * geometry.wheel_rate_limit, clipped
 
-    Raises ValueError for a wrong shape or a non-finite value; out-of-range values are
-    clipped to [-1, 1] (``clipped`` tells whether any was).
+
+def checked_action(action: ArrayLike) -> tuple[list[float], bool]:
+    """Return (the action clipped to [-1, 1]^4 as four floats, whether any value was clipped).
+
+    Raises ValueError for a wrong shape or a non-finite value.
     """
     try:
         arr = np.asarray(action, dtype=np.float64)
@@ -410,7 +416,7 @@ def action_to_wheel_rates(action: ArrayLike, geometry: RoverGeometry = ZOE) -> t
     if not all(math.isfinite(v) for v in values):
         raise ValueError(f"action must be finite, got {values}")
     clipped = [min(max(v, -1.0), 1.0) for v in values]
-    return np.array(clipped) * geometry.wheel_rate_limit, clipped != values
+    return clipped, clipped != values
 
 
 def wheel_rates_to_action(rates: Sequence[float] | ArrayLike, geometry: RoverGeometry = ZOE) -> list[float]:
