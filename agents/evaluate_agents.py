@@ -218,6 +218,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 ablations[ref].append(run)
     if not groups and not ablations:
         p.error("give at least one --group, --ablation or --part")
+    if args.readme:
+        readme_block(Path(args.readme))  # refuses a file without the block before the evaluation
     suite = on_tuning_seeds(load_suite("heading-v1"), TUNING_BASES["agents"], args.per_stratum)
     bases: dict[str, str] = {}
     subs = []

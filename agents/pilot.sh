@@ -63,7 +63,9 @@ case "${1:-}" in
         --set residual.reward=board --set residual.correction_cost=1.0 &
       pids+=($!)
     done
-    for pid in "${pids[@]}"; do wait "$pid"; done
+    status=0
+    for pid in "${pids[@]}"; do wait "$pid" || status=1; done  # every seed's run ends before the exit
+    exit "$status"
     ;;
   *)
     echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e|v2f|v2g|v2h" >&2

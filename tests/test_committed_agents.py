@@ -34,7 +34,8 @@ def test_a_committed_agent_loads_acts_and_matches_its_training_record(folder: Pa
     assert config.base in BASES
     # the folder's name ends with its training seed, and the record holds its whole config
     assert folder.name.endswith(f"_s{record['seed']}")
-    assert record["residual"]["base"] == config.base and record["residual"]["reward"] == config.reward
+    for key, value in record["residual"].items():  # the training's residual config, key by key
+        assert getattr(config, key) == value, key
     for key, value in record.get("overrides", {}).items():
         if key.startswith("residual."):
             assert getattr(config, key.removeprefix("residual.")) == value, key

@@ -182,7 +182,11 @@ def test_a_baseline_is_registered_by_its_own_files_declaration_without_running_i
     loud.write_text(f'open({str(tmp_path / "touched")!r}, "w")\nLEADERBOARD = "default"\n')
     from zoe_env.leaderboard.entries import declared_entries
 
-    assert declared_entries(tmp_path) == {"extra": "more", "loud": "default", "shown": "default"}
+    (tmp_path / "zz_feedforward.py").write_text('LEADERBOARD = "default"\nFEEDFORWARD_FIELDS_ONLY = True\n')
+    declared = declared_entries(tmp_path)
+    assert declared == {"extra": "more", "loud": "default", "shown": "default", "zz_feedforward": "default"}
+    # the listing order: the default entries, the feedforward-field laws first, then the rest
+    assert list(declared) == ["zz_feedforward", "loud", "shown", "extra"]
     assert not (tmp_path / "touched").exists()  # read, never run
     (tmp_path / "bad.py").write_text('LEADERBOARD = "published"\n')
     with pytest.raises(ValueError, match=r"bad\.py: LEADERBOARD must be one of \('default', 'more'\)"):
@@ -190,6 +194,16 @@ def test_a_baseline_is_registered_by_its_own_files_declaration_without_running_i
     (tmp_path / "bad.py").write_text("LEADERBOARD = KIND\n")
     with pytest.raises(ValueError, match="as a plain string, got KIND"):
         declared_entries(tmp_path)
+    (tmp_path / "bad.py").write_text('LEADERBOARD: str = "more"\n')  # annotated: read as well
+    assert declared_entries(tmp_path)["bad"] == "more"
+    for text, match in (
+        ('LEADERBOARD = "more"\nLEADERBOARD = "default"\n', "declared 2 times"),
+        ('LEADERBOARD, X = "more", 1\n', "assigned alone"),
+        ("LEADERBOARD = (\n", "must parse as Python"),
+    ):
+        (tmp_path / "bad.py").write_text(text)
+        with pytest.raises(ValueError, match=rf"bad\.py: .*{match}"):
+            declared_entries(tmp_path)
 
 
 def test_a_submission_without_make_policy_is_refused_when_parsed(tmp_path):
@@ -650,13 +664,11 @@ def test_the_main_job_runs_each_audit_episode_once_and_pairs_the_references_on_e
     counts = Counter((t.submission.name, t.track) for t in tasks)
     # each entry on the tracks it runs on, once: the feedforward-only laws' feedforward episodes are
     # also their path-following ones, where they are the path trackers' references
-    assert counts == {
-        ("kinematic_2d", "feedforward"): fresh,
-        ("kinematic_3d", "feedforward"): fresh,
-        ("heading_pi", "path_following"): fresh,
-        ("pure_pursuit", "path_following"): fresh,
-        ("stanley", "path_following"): fresh,
-    }
+    assert counts == {(s.name, t): fresh for s in subs for t in s.run_tracks(suite.tracks)}
+    assert (
+        counts[("kinematic_2d", "feedforward")] == fresh and ("kinematic_2d", "path_following") not in counts
+    )
+    assert counts[("stanley", "path_following")] == fresh and ("stanley", "feedforward") not in counts
     k3d = next(s for s in subs if s.name == "kinematic_3d")
     assert k3d.run_tracks(("path_following",)) == ("feedforward",)
 

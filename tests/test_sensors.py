@@ -224,9 +224,29 @@ def test_a_noise_on_its_own_stream_moves_no_other_draw():
     # the same seed gives the same draws; another seed, or another name, others
     assert [s.yaw for s in own] == [s.yaw for s in _compass_run(own=True, seed=4)]
     assert [s.yaw for s in own] != [s.yaw for s in _compass_run(own=True, seed=5)]
+    # the stream goes on from step to step, not back to its first draw
+    noise = [b.yaw - a.yaw for a, b in zip(plain, own, strict=True)]
+    assert len(set(noise)) == len(noise)
+    # an episode's own streams are its own: a model reused after another episode draws as a fresh one,
+    # and a generator reused for a second episode gives other draws
+    model = _Compass(ROVER, DT, own=True)
+    raws = _trace(150, speed=0.5, yaw_rate=0.05, steer=0.02)
+    model.reset(raws[0], np.random.default_rng(9))
+    [model.read(r) for r in raws[1:40]]
+    again = [model.reset(raws[0], np.random.default_rng(4)), *(model.read(r) for r in raws[1:])]
+    assert [s.yaw for s in again] == [s.yaw for s in own]
+    rng = np.random.default_rng(4)
+    first = _Compass(ROVER, DT, own=True)
+    first.reset(raws[0], rng)
+    second = _Compass(ROVER, DT, own=True)
+    second.reset(raws[0], rng)
+    assert first.own_stream("compass").standard_normal() != second.own_stream("compass").standard_normal()
     model = SensorModel(ROVER, DT)
     model.reset(_trace(1)[0], np.random.default_rng(4))
     assert model.own_stream("compass").standard_normal() != model.own_stream("sun").standard_normal()
+    # names whose CRC-32s collide still get streams of their own
+    model.reset(_trace(1)[0], np.random.default_rng(4))
+    assert model.own_stream("plumless").standard_normal() != model.own_stream("buckeroo").standard_normal()
     with pytest.raises(ValueError, match="non-empty string"):
         model.own_stream("")
     with pytest.raises(RuntimeError, match="before reset"):

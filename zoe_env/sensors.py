@@ -16,13 +16,15 @@ from). Two profiles ship (:data:`PROFILES`):
 Every number's source is in ``docs/sensing.md``. Frames: the estimates are in the *odometry
 frame*, the rover's pose at reset (origin there, x along its heading then); the absolute fixes
 measure in the *world frame*, in which the map lies at ``map_pose``. Each episode's draws come
-from the generator passed to :meth:`SensorModel.reset` and from nothing else.
+from the generator passed to :meth:`SensorModel.reset` (and from own streams seeded by its
+state there) and from nothing else.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
-import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
@@ -43,8 +45,6 @@ __all__ = [
 ]
 
 _DEG = math.pi / 180.0
-# the spawn key's level for SensorModel.own_stream's children: SeedSequence.spawn() counts from 0
-_OWN_STREAMS = 0x6F776E
 _HOUR = 3600.0
 
 
@@ -253,6 +253,19 @@ def level_attitude(gamma: float, beta: float) -> tuple[float, ...]:
     return (cb, -sb * sg, -sb * cg, 0.0, cg, -sg, sb, sg * cb, cb * cg)
 
 
+def _state_bytes(state: Any) -> bytes:
+    """Return a bit generator's state (a dict of ints, strings and arrays) as canonical bytes."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {str(k): plain(v) for k, v in value.items()}
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+        return value.item() if isinstance(value, np.generic) else value
+
+    return json.dumps(plain(state), sort_keys=True).encode("utf-8")
+
+
 def _quantise(value: float, step: float) -> float:
     return value if step == 0.0 else round(value / step) * step
 
@@ -294,6 +307,8 @@ class SensorModel:
         """
         cfg = self.config
         self._rng = rng
+        # own_stream's root: the generator's state before this episode's first draw
+        self._stream_root = hashlib.sha256(_state_bytes(rng.bit_generator.state)).digest()
         self._own_streams: dict[str, np.random.Generator] = {}
         offsets = rng.standard_normal(7)
         self._steer_offset = (cfg.steer_offset * offsets[0], cfg.steer_offset * offsets[1])
@@ -315,10 +330,11 @@ class SensorModel:
     def own_stream(self, name: str) -> np.random.Generator:
         """Return the episode's own generator for the noise ``name``, the same one all episode.
 
-        A child of the sensing stream's seed keyed by the name (``numpy.random.SeedSequence``'s
-        spawn key): a noise that draws from it shifts no other draw, the shared stream's included,
-        and one seed gives it the same draws whatever the other noises draw. The errors above
-        predate it and keep the shared stream, so their draws stay the published ones.
+        Seeded by a SHA-256 of the sensing generator's state at :meth:`reset` and the name: a noise
+        that draws from it shifts no other draw, the shared stream's included; the same generator
+        state gives it the same draws whatever the other noises draw, and a generator reused for
+        the next episode (its state moved on) other ones. The errors above predate it and keep
+        the shared stream, so their draws stay the published ones.
         """
         if self._rng is None:
             raise RuntimeError("SensorModel.own_stream() before reset()")
@@ -326,11 +342,8 @@ class SensorModel:
             raise ValueError(f"a noise's stream is named by a non-empty string, got {name!r}")
         stream = self._own_streams.get(name)
         if stream is None:
-            parent = self._rng.bit_generator.seed_seq
-            if not isinstance(parent, np.random.SeedSequence):
-                raise TypeError("the sensing stream must be built from a numpy.random.SeedSequence")
-            key = (*parent.spawn_key, _OWN_STREAMS, zlib.crc32(name.encode("utf-8")))
-            stream = np.random.default_rng(np.random.SeedSequence(parent.entropy, spawn_key=key))
+            digest = hashlib.sha256(self._stream_root + name.encode("utf-8")).digest()
+            stream = np.random.default_rng(np.random.SeedSequence(int.from_bytes(digest, "little")))
             self._own_streams[name] = stream
         return stream
 

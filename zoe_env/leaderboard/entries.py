@@ -42,25 +42,56 @@ def baselines_dir() -> Path:
 def declared_entries(folder: Path) -> dict[str, str]:
     """Return each ``folder/*.py``'s ``LEADERBOARD`` declaration by entry name, read without running it.
 
-    A file without one is not an entry (``tune.py``); a declaration that is not a string of
+    The declaration is a module-level ``LEADERBOARD = "..."`` (annotated or not); a file without
+    one is not an entry (``tune.py``). The order is the board's listing order, which orients its
+    pairs: the kinds in :data:`LEADERBOARD_KINDS`' order, within each the laws that read the
+    feedforward fields only (``FEEDFORWARD_FIELDS_ONLY = True``) first, then by name. A file that
+    does not parse, declares it twice, or gives anything but a plain string of
     :data:`LEADERBOARD_KINDS` raises ValueError naming the file.
     """
-    out: dict[str, str] = {}
+    out: dict[str, tuple[str, bool]] = {}
     for path in sorted(folder.glob("*.py")):
-        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        try:
+            tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        except SyntaxError as err:
+            raise ValueError(f"{path}: a baseline must parse as Python: {err}") from None
+        found: list[ast.expr] = []
         for node in tree.body:
-            targets = node.targets if isinstance(node, ast.Assign) else []
-            if not any(isinstance(t, ast.Name) and t.id == "LEADERBOARD" for t in targets):
-                continue
-            assert isinstance(node, ast.Assign)
-            value = node.value.value if isinstance(node.value, ast.Constant) else None
-            if value not in LEADERBOARD_KINDS:
-                raise ValueError(
-                    f"{path}: LEADERBOARD must be one of {LEADERBOARD_KINDS} as a plain string, "
-                    f"got {ast.unparse(node.value)}"
-                )
-            out[path.stem] = str(value)
-    return out
+            if isinstance(node, ast.Assign):
+                names = [n for t in node.targets for n in (t.elts if isinstance(t, ast.Tuple) else [t])]
+                if any(isinstance(n, ast.Name) and n.id == "LEADERBOARD" for n in names):
+                    if len(node.targets) != 1 or not isinstance(node.targets[0], ast.Name):
+                        raise ValueError(
+                            f'{path}: LEADERBOARD must be assigned alone, as LEADERBOARD = "default"'
+                        )
+                    found.append(node.value)
+            elif (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and node.target.id == "LEADERBOARD"
+                and node.value is not None
+            ):
+                found.append(node.value)
+        if len(found) > 1:
+            raise ValueError(f"{path}: LEADERBOARD is declared {len(found)} times; declare it once")
+        if not found:
+            continue
+        value = found[0].value if isinstance(found[0], ast.Constant) else None
+        if value not in LEADERBOARD_KINDS:
+            raise ValueError(
+                f"{path}: LEADERBOARD must be one of {LEADERBOARD_KINDS} as a plain string, "
+                f"got {ast.unparse(found[0])}"
+            )
+        feedforward = any(
+            isinstance(node, ast.Assign)
+            and any(isinstance(t, ast.Name) and t.id == "FEEDFORWARD_FIELDS_ONLY" for t in node.targets)
+            and isinstance(node.value, ast.Constant)
+            and node.value.value is True
+            for node in tree.body
+        )
+        out[path.stem] = (str(value), feedforward)
+    order = sorted(out, key=lambda n: (LEADERBOARD_KINDS.index(out[n][0]), not out[n][1], n))
+    return {name: out[name][0] for name in order}
 
 
 # What `zoe leaderboard` scores with no arguments, and what --all adds: the baselines' own files say.
