@@ -208,3 +208,13 @@ def test_the_readme_block_is_replaced_whole_and_a_file_without_one_is_refused(tm
     bare.write_text("no block\n")
     with pytest.raises(SystemExit, match="no generated block"):
         ev.write_block(bare, "x")
+
+
+def test_the_agents_readme_block_is_the_committed_reports_markdown():
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "agents"
+    report = json.loads((root / "v2h-report.json").read_text(encoding="utf-8"))
+    assert ev.readme_block(root / "README.md") == ev._markdown(report).strip("\n")
+    assert (root / "v2h-report.md").read_text(encoding="utf-8") == ev._markdown(report) + "\n"

@@ -54,3 +54,10 @@ def test_a_committed_agent_loads_acts_and_matches_its_training_record(folder: Pa
         obs, _, terminated, truncated, _ = env.step(action)
         assert not (terminated or truncated)
     env.close()
+
+
+def test_every_agent_of_the_final_report_is_committed():
+    report = json.loads((AGENTS / "v2h-report.json").read_text(encoding="utf-8"))
+    named = {run for g in report["groups"].values() for run in g["per_seed"]}
+    named |= {run for a in report["ablations"].values() for run in a["runs"]} | set(report["ablations"])
+    assert named and named <= {p.name for p in COMMITTED}, sorted(named - {p.name for p in COMMITTED})
