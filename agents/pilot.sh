@@ -3,7 +3,7 @@
 # after another, one core), `agents/pilot.sh v2c` or `v2d` (the third, the fourth: two runs at
 # once, a core each), `agents/pilot.sh v2e` (the fifth: one run), `agents/pilot.sh v2f` (the sixth:
 # two at once), `agents/pilot.sh v2g` (the seventh: one run), `agents/pilot.sh v2h` (the eighth:
-# three seeds at once on the two cores).
+# three seeds at once on the two cores), `agents/pilot.sh v2i` (the ninth: one run).
 # Resumable: a run cut off continues from its last checkpoint when the script is run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -67,8 +67,12 @@ case "${1:-}" in
     for pid in "${pids[@]}"; do wait "$pid" || status=1; done  # every seed's run ends before the exit
     exit "$status"
     ;;
+  v2i)
+    run runs/v2i_ff_suite_asym_board_cost_ramp_s1 --conf sac_asymmetric --env ZoeSuite-v1 \
+      --set residual.reward=board --set residual.correction_cost=1.0 --set authority_ramp=30000
+    ;;
   *)
-    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e|v2f|v2g|v2h" >&2
+    echo "usage: agents/pilot.sh v2b|v2c|v2d|v2e|v2f|v2g|v2h|v2i" >&2
     exit 2
     ;;
 esac

@@ -246,6 +246,15 @@ def train(args: argparse.Namespace) -> Path:
             raise SystemExit(f"zoe train: policy {policy!r} cannot be imported: {err}") from None
     from zoe_env.sb3_policies import AsymmetricSACPolicy, CriticFirstSAC
 
+    # the correction's authority ramped from 0 over the first authority_ramp env steps
+    ramp = hyper.pop("authority_ramp", None)
+    if ramp is not None:
+        from zoe_env.sb3_callbacks import AuthoritySchedule
+
+        try:
+            callbacks.append(AuthoritySchedule(ramp))
+        except ValueError as err:
+            raise SystemExit(f"zoe train: --set authority_ramp: {err}") from None
     # the critics alone for actor_delay gradient steps, then the actor at actor_lr_scale of their rate
     for key in ("actor_delay", "actor_lr_scale"):
         if key in hyper:

@@ -83,6 +83,55 @@ def test_the_correction_is_scaled_combined_and_charged():
         turn.step(np.array([np.nan], dtype=np.float32))
 
 
+def test_the_authority_scales_the_correction_and_its_schedule_ramps_it_from_zero():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from zoe_env.sb3_callbacks import AuthoritySchedule
+
+    env = ResidualAction(
+        gym.make("ZoeFlat-v1", track="feedforward"), mode="turn", scale=0.25, correction_cost=1.0
+    )
+    env.reset(seed=0)
+    full = env.residual.act(np.array([0.8], dtype=np.float32))
+    env.set_authority(0.0)  # no authority: the base itself, and nothing to pay, whatever the actor asks
+    np.testing.assert_array_equal(
+        env.residual.act(np.array([0.8], dtype=np.float32)), env.residual.base_action
+    )
+    _, _, _, _, info = env.step(np.array([1.0], dtype=np.float32))
+    assert info["reward_correction"] == 0.0
+    env.set_authority(0.5)
+    half = env.residual.wheels(np.array([0.8], dtype=np.float32))
+    env.set_authority(1.0)
+    np.testing.assert_allclose(half, 0.5 * env.residual.wheels(np.array([0.8], dtype=np.float32)), rtol=1e-6)
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.residual.act(np.array([0.8], dtype=np.float32)), full)  # 1: as before
+    for bad in (-0.1, 1.5, float("nan"), True):
+        with pytest.raises(ValueError, match="authority must be a number in"):
+            env.set_authority(bad)
+    # the schedule: linear in the run's env steps, 0 at its start, 1 from ramp_steps on
+    venv = DummyVecEnv([lambda: ResidualAction(gym.make("ZoeFlat-v1", track="feedforward"), mode="turn")] * 2)
+    schedule = AuthoritySchedule(ramp_steps=1000)
+
+    class Run:  # what BaseCallback reads of its model
+        num_timesteps = 0
+        logger = None
+
+        def get_env(self):
+            return venv
+
+    run = Run()
+    schedule.init_callback(run)  # type: ignore[arg-type]
+    schedule.on_training_start({}, {})
+    seen = [venv.get_attr("residual")[1].authority]
+    for steps in (250, 1000, 4000):
+        run.num_timesteps = steps
+        schedule.on_step()
+        seen.append(venv.get_attr("residual")[1].authority)
+    assert seen == [0.0, 0.25, 1.0, 1.0]
+    with pytest.raises(ValueError, match="ramp_steps must be an integer >= 1"):
+        AuthoritySchedule(ramp_steps=0)
+
+
 def test_the_config_is_checked_and_round_trips_through_its_file(tmp_path):
     for bad, match in (
         ({"base": "telepathy"}, "residual base must be one of"),

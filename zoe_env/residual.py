@@ -276,6 +276,7 @@ class Residual:
 
     def __init__(self, config: ResidualConfig, dt: float = interface.CONTROL_PERIOD) -> None:
         self.config = config
+        self.authority = 1.0  # the factor on the correction's scale, in [0, 1]: ramped in training only
         self.base = make_base(config.base, config.track, dt)
         self.gate = (
             TerrainGate(
@@ -358,9 +359,8 @@ class Residual:
         if self.gate is not None and not self.gate.open:
             return np.zeros(4, dtype=np.float32)
         spread = c * _TURN if self.config.mode == "turn" else c
-        out: NDArray[np.float32] = (np.float32(self.config.scale) * np.clip(spread, -1.0, 1.0)).astype(
-            np.float32
-        )
+        scale = np.float32(self.config.scale * self.authority)
+        out: NDArray[np.float32] = (scale * np.clip(spread, -1.0, 1.0)).astype(np.float32)
         return out
 
     def act(self, correction: Any) -> NDArray[np.float32]:
@@ -571,6 +571,16 @@ class ResidualAction(
             if self.config.reward != "env"
             else None
         )
+
+    def set_authority(self, authority: float) -> None:
+        """Set the factor in [0, 1] on the correction's scale (``sb3_callbacks.AuthoritySchedule``)."""
+        if (
+            isinstance(authority, bool)
+            or not isinstance(authority, int | float)
+            or not 0.0 <= authority <= 1.0
+        ):
+            raise ValueError(f"the residual's authority must be a number in [0, 1], got {authority!r}")
+        self.residual.authority = float(authority)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
