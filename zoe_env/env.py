@@ -226,7 +226,7 @@ class ZoeEnv(RoverEnv, EzPickle):
     | | `stuck_time` | `15.0` | seconds without `stuck_distance` of progress: `"stuck"` |
     | | `stuck_distance` | `0.1` | metres of progress that keep the episode going |
     | | `reward` | `RewardWeights()` | weights of the reward terms (a dict of its fields works too) |
-    | `track` | | `"path_following"` | `"feedforward"`: no yaw, yaw rate, heading or cross-track error |
+    | `track` | | `"path_following"` | one of `interface.TRACKS` (each one's fields: `docs/observation.md`) |
     | `info_truth` | | `False` | add the privileged truth to `info`: pose, slip, contacts, terrain under |
     | | | | the wheels, wheel power, and each estimate's truth and error (`info["estimate"]`) |
     | `reject_invalid_actions` | | `False` | NaN/inf actions hold the last command, reported in |
