@@ -333,8 +333,8 @@ class SensorModel:
         Seeded by a SHA-256 of the sensing generator's state at :meth:`reset` and the name: a noise
         that draws from it shifts no other draw, the shared stream's included; the same generator
         state gives it the same draws whatever the other noises draw, and a generator reused for
-        the next episode (its state moved on) other ones. The errors above predate it and keep
-        the shared stream, so their draws stay the published ones.
+        the next episode (its state moved on) other ones. The nine errors of :data:`NOISE_FIELDS`
+        predate it and keep the shared stream, so their draws stay the published ones.
         """
         if self._rng is None:
             raise RuntimeError("SensorModel.own_stream() before reset()")
