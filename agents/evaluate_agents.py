@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if not groups and not ablations:
         p.error("give at least one --group, --ablation or --part")
     if args.readme:
-        readme_block(Path(args.readme))  # refuses a file without the block before the evaluation
+        _around_block(Path(args.readme))  # refuses a file without the block before the evaluation
     suite = on_tuning_seeds(load_suite("heading-v1"), TUNING_BASES["agents"], args.per_stratum)
     bases: dict[str, str] = {}
     subs = []
@@ -340,22 +340,26 @@ README_BEGIN = "<!-- agents/evaluate_agents.py --readme: begin -->"
 README_END = "<!-- agents/evaluate_agents.py --readme: end -->"
 
 
+def _around_block(path: Path) -> tuple[str, str]:
+    """Return the text of ``path`` before and after its generated block (the leaderboard's splitter)."""
+    from zoe_env.leaderboard.report import readme_block as split
+
+    try:
+        return split(path, README_BEGIN, README_END)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
+
+
 def readme_block(path: Path) -> str:
     """Return the generated block of ``path`` (between :data:`README_BEGIN` and :data:`README_END`)."""
+    head, tail = _around_block(path)
     text = path.read_text(encoding="utf-8")
-    begin, end = text.find(README_BEGIN), text.find(README_END)
-    if begin < 0 or end < begin:
-        raise SystemExit(
-            f"{path} has no generated block: expected the line {README_BEGIN!r}, then {README_END!r}"
-        )
-    return text[begin + len(README_BEGIN) : end].strip("\n")
+    return text[len(head) + len(README_BEGIN) : len(text) - len(tail) - len(README_END)].strip("\n")
 
 
 def write_block(path: Path, markdown: str) -> None:
     """Replace the generated block of ``path`` by ``markdown``."""
-    readme_block(path)  # refuses a file without the block
-    text = path.read_text(encoding="utf-8")
-    head, tail = text.split(README_BEGIN, 1)[0], text.split(README_END, 1)[1]
+    head, tail = _around_block(path)
     path.write_text(f"{head}{README_BEGIN}\n{markdown}\n{README_END}{tail}", encoding="utf-8")
 
 

@@ -660,19 +660,17 @@ README_BEGIN = "<!-- zoe leaderboard --readme: the feedforward track -->"
 README_END = "<!-- end of the generated table -->"
 
 
-def readme_block(path: str | Path) -> tuple[str, str]:
-    """Return the text of ``path`` before and after its generated block.
+def readme_block(path: str | Path, first: str = README_BEGIN, last: str = README_END) -> tuple[str, str]:
+    """Return the text of ``path`` before its generated block's ``first`` line and after its ``last``.
 
     Raises ``ValueError`` naming the markers when ``path`` lacks either of them, in order.
     """
     path = Path(path)
     text = path.read_text(encoding="utf-8")
-    begin, end = text.find(README_BEGIN), text.find(README_END)
+    begin, end = text.find(first), text.find(last)
     if begin < 0 or end < begin:
-        raise ValueError(
-            f"{path} has no generated block: expected the line {README_BEGIN!r}, then {README_END!r}"
-        )
-    return text[:begin], text[end + len(README_END) :]
+        raise ValueError(f"{path} has no generated block: expected the line {first!r}, then {last!r}")
+    return text[:begin], text[end + len(last) :]
 
 
 def write_readme_table(report: dict[str, Any], path: str | Path) -> None:
