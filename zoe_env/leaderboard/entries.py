@@ -39,6 +39,27 @@ def baselines_dir() -> Path:
     raise FileNotFoundError(f"the leaderboard baselines were not found next to {here}; reinstall zoe-env")
 
 
+def _module_values(tree: ast.Module, names: tuple[str, ...]) -> dict[str, list[ast.expr | None]]:
+    """Return, per name, the values assigned to it at module level (plain or annotated, in order);
+    None for an assignment that also binds other names (a tuple or chained target)."""
+    out: dict[str, list[ast.expr | None]] = {name: [] for name in names}
+    for node in tree.body:
+        if isinstance(node, ast.Assign):
+            bound = [n for t in node.targets for n in (t.elts if isinstance(t, ast.Tuple) else [t])]
+            alone = len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)
+            for n in bound:
+                if isinstance(n, ast.Name) and n.id in out:
+                    out[n.id].append(node.value if alone else None)
+        elif (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and node.target.id in out
+            and node.value is not None
+        ):
+            out[node.target.id].append(node.value)
+    return out
+
+
 def declared_entries(folder: Path) -> dict[str, str]:
     """Return each ``folder/*.py``'s ``LEADERBOARD`` declaration by entry name, read without running it.
 
@@ -55,39 +76,24 @@ def declared_entries(folder: Path) -> dict[str, str]:
             tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
         except SyntaxError as err:
             raise ValueError(f"{path}: a baseline must parse as Python: {err}") from None
-        found: list[ast.expr] = []
-        for node in tree.body:
-            if isinstance(node, ast.Assign):
-                names = [n for t in node.targets for n in (t.elts if isinstance(t, ast.Tuple) else [t])]
-                if any(isinstance(n, ast.Name) and n.id == "LEADERBOARD" for n in names):
-                    if len(node.targets) != 1 or not isinstance(node.targets[0], ast.Name):
-                        raise ValueError(
-                            f'{path}: LEADERBOARD must be assigned alone, as LEADERBOARD = "default"'
-                        )
-                    found.append(node.value)
-            elif (
-                isinstance(node, ast.AnnAssign)
-                and isinstance(node.target, ast.Name)
-                and node.target.id == "LEADERBOARD"
-                and node.value is not None
-            ):
-                found.append(node.value)
+        values = _module_values(tree, ("LEADERBOARD", "FEEDFORWARD_FIELDS_ONLY"))
+        found = values["LEADERBOARD"]
+        if any(v is None for v in found):
+            raise ValueError(f'{path}: LEADERBOARD must be assigned alone, as LEADERBOARD = "default"')
         if len(found) > 1:
             raise ValueError(f"{path}: LEADERBOARD is declared {len(found)} times; declare it once")
         if not found:
             continue
-        value = found[0].value if isinstance(found[0], ast.Constant) else None
+        declared = found[0]
+        assert declared is not None
+        value = declared.value if isinstance(declared, ast.Constant) else None
         if value not in LEADERBOARD_KINDS:
             raise ValueError(
                 f"{path}: LEADERBOARD must be one of {LEADERBOARD_KINDS} as a plain string, "
-                f"got {ast.unparse(found[0])}"
+                f"got {ast.unparse(declared)}"
             )
         feedforward = any(
-            isinstance(node, ast.Assign)
-            and any(isinstance(t, ast.Name) and t.id == "FEEDFORWARD_FIELDS_ONLY" for t in node.targets)
-            and isinstance(node.value, ast.Constant)
-            and node.value.value is True
-            for node in tree.body
+            isinstance(v, ast.Constant) and v.value is True for v in values["FEEDFORWARD_FIELDS_ONLY"]
         )
         out[path.stem] = (str(value), feedforward)
     order = sorted(out, key=lambda n: (LEADERBOARD_KINDS.index(out[n][0]), not out[n][1], n))
